@@ -1,0 +1,237 @@
+"""Reader for the SurgRIPE layout exactly as the organisers ship it (DESIGN §1).
+
+```
+<root>/<TOOL>/<SPLIT>/image/<i>.png  mask/<i>.png  pose/<i>.npy  config.yaml  joint.npy  [depth/<i>.npy]
+```
+Images, masks and poses pair by natural sort of their listings. Poses are (3,4) [R|t], t in mm,
+``x_cam = R x_model + t``. K is ``cam.camera_matrix.data`` (row-major) of config.yaml.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from natsort import natsorted
+
+from pico_dist.constants import OFFICIAL_DIAMETER_MM
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+class DataError(ValueError):
+    """A data file is missing or malformed; the message names the file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One frame: rgb (H,W,3) uint8, mask (H,W) bool, pose (3,4) float64 [R|t] mm, K (3,3) px."""
+
+    rgb: np.ndarray
+    mask: np.ndarray
+    pose: np.ndarray
+    K: np.ndarray
+    name: str
+    depth_mm: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class FrameFiles:
+    """The files of one frame; ``depth`` is the synthetic extra (exact depth), None when absent."""
+
+    name: str
+    image: Path | None
+    mask: Path | None
+    pose: Path | None
+    depth: Path | None
+
+
+def _stems(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
+    if not folder.is_dir():
+        return {}
+    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes]
+    return {p.stem: p for p in natsorted(files, key=lambda p: p.name)}
+
+
+def list_frames(split_dir: Path) -> list[FrameFiles]:
+    """All frame names found under image/, mask/ or pose/, natural-sorted, with their files (None if absent)."""
+    images = _stems(split_dir / "image", IMAGE_SUFFIXES)
+    masks = _stems(split_dir / "mask", IMAGE_SUFFIXES)
+    poses = _stems(split_dir / "pose", (".npy",))
+    depths = _stems(split_dir / "depth", (".npy",))
+    names = natsorted(set(images) | set(masks) | set(poses))
+    return [FrameFiles(n, images.get(n), masks.get(n), poses.get(n), depths.get(n)) for n in names]
+
+
+def _opencv_yaml_to_plain(text: str) -> str:
+    """Accept OpenCV FileStorage YAML too: drop the ``%YAML:1.0`` header and ``!!opencv-matrix`` tags."""
+    text = re.sub(r"^%YAML[: ]1\.0\s*\n", "", text)
+    text = re.sub(r"^---\s*\n", "", text, count=1) if text.startswith("---") else text
+    return text.replace("!!opencv-matrix", "")
+
+
+def read_camera_config(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """config.yaml -> (K (3,3) px, distortion coefficients or None, 3D model file name)."""
+    if not path.is_file():
+        raise DataError(f"{path}: config.yaml is missing")
+    try:
+        cfg = yaml.safe_load(_opencv_yaml_to_plain(path.read_text()))
+    except yaml.YAMLError as e:
+        raise DataError(f"{path}: not valid YAML ({e})") from e
+    try:
+        data = cfg["cam"]["camera_matrix"]["data"]
+    except (KeyError, TypeError) as e:
+        raise DataError(f"{path}: missing key cam.camera_matrix.data") from e
+    K = np.asarray(data, dtype=np.float64)
+    if K.size != 9:
+        raise DataError(f"{path}: cam.camera_matrix.data has {K.size} values, expected 9 (row-major 3x3)")
+    K = K.reshape(3, 3)
+    dist = (cfg.get("cam") or {}).get("dist_coeff")
+    if isinstance(dist, dict):
+        dist = dist.get("data")
+    dist_arr = None if dist is None else np.asarray(dist, dtype=np.float64).reshape(-1)
+    model = ((cfg.get("dataset") or {}).get("3d_model")) or "joint.npy"
+    return K, dist_arr, str(model)
+
+
+def check_K(K: np.ndarray, image_size: tuple[int, int] | None = None) -> list[str]:
+    """Problems with intrinsics K (3,3): positive focal lengths, zero skew row, last row [0,0,1], centre in image."""
+    problems = []
+    if not np.all(np.isfinite(K)):
+        return ["K has non-finite values"]
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        problems.append(f"K focal lengths must be positive, got fx={K[0, 0]} fy={K[1, 1]}")
+    if not np.allclose(K[2], [0, 0, 1]) or abs(K[1, 0]) > 1e-9:
+        problems.append(f"K is not an upper-triangular camera matrix with last row [0,0,1]: {K.tolist()}")
+    if image_size is not None:
+        W, H = image_size
+        if not (0 <= K[0, 2] <= W and 0 <= K[1, 2] <= H):
+            problems.append(f"K principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {W}x{H} image")
+    return problems
+
+
+def check_pose(pose: np.ndarray, atol: float = 1e-4) -> list[str]:
+    """Problems with a pose: shape (3,4), finite, R in SO(3) (‖RᵀR−I‖ < atol, det ≈ +1), z > 0."""
+    if pose.shape != (3, 4):
+        return [f"pose has shape {pose.shape}, expected (3, 4) [R|t]"]
+    if not np.all(np.isfinite(pose)):
+        return ["pose has non-finite values"]
+    problems = []
+    R, t = pose[:, :3], pose[:, 3]
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err >= atol:
+        problems.append(f"R is not orthonormal: max|RᵀR − I| = {err:.3g}")
+    det = np.linalg.det(R)
+    if abs(det - 1.0) >= atol:
+        problems.append(f"det R = {det:.6f}, expected +1")
+    if t[2] <= 0:
+        problems.append(f"translation z = {t[2]:.3f} mm is not in front of the camera")
+    return problems
+
+
+def read_pose(path: Path) -> np.ndarray:
+    """pose/<i>.npy -> (3,4) float64, validated; raises DataError naming the file."""
+    try:
+        pose = np.load(path, allow_pickle=False).astype(np.float64)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is a data error
+        raise DataError(f"{path}: cannot read pose ({e})") from e
+    problems = check_pose(pose)
+    if problems:
+        raise DataError(f"{path}: " + "; ".join(problems))
+    return pose
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """image/<i>.png -> (H,W,3) uint8 RGB."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise DataError(f"{path}: image cannot be decoded")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def read_mask(path: Path) -> np.ndarray:
+    """mask/<i>.png -> (H,W) bool (any non-zero channel)."""
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise DataError(f"{path}: mask cannot be decoded")
+    if m.ndim == 3:
+        m = m.max(axis=2)
+    return m > 0
+
+
+def read_model_points(path: Path) -> np.ndarray:
+    """joint.npy -> (N,3) float64 model points, mm."""
+    if not path.is_file():
+        raise DataError(f"{path}: 3D model (joint.npy) is missing")
+    pts = np.load(path, allow_pickle=False).astype(np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0 or not np.all(np.isfinite(pts)):
+        raise DataError(f"{path}: expected finite (N,3) model points, got shape {pts.shape}")
+    return pts
+
+
+def bbox_diagonal_mm(points: np.ndarray) -> float:
+    """Diagonal of the axis-aligned bounding box of points (N,3), mm (the official 'diameter')."""
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+class SurgRIPESplit:
+    """One tool/split of a SurgRIPE-layout root: ``len``, ``split[i] -> Sample``, model points and diameter."""
+
+    def __init__(self, root: str | Path, tool: str, split: str, load_depth: bool = False):
+        self.root = Path(root)
+        self.tool, self.split = tool, split
+        self.dir = self.root / tool / split
+        if not self.dir.is_dir():
+            raise DataError(f"{self.dir}: split folder does not exist")
+        self.K, self.dist_coeff, self.model_file = read_camera_config(self.dir / "config.yaml")
+        self.load_depth = load_depth
+        self.frames = list_frames(self.dir)
+        for f in self.frames:
+            missing = [k for k in ("image", "mask", "pose") if getattr(f, k) is None]
+            if missing:
+                raise DataError(f"{self.dir}: frame {f.name!r} has no {', '.join(missing)} file")
+        if not self.frames:
+            raise DataError(f"{self.dir}: no frames found under image/")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.frames]
+
+    @cached_property
+    def model_points(self) -> np.ndarray:
+        """(N,3) model points of the joint, mm."""
+        return read_model_points(self.dir / self.model_file)
+
+    @cached_property
+    def diameter_mm(self) -> float:
+        """Official diameter for LND/MBF, else the bbox diagonal of joint.npy."""
+        return OFFICIAL_DIAMETER_MM.get(self.tool) or bbox_diagonal_mm(self.model_points)
+
+    def pose(self, i: int) -> np.ndarray:
+        """(3,4) ground-truth pose of frame i without decoding the images."""
+        return read_pose(self.frames[i].pose)
+
+    def __getitem__(self, i: int) -> Sample:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        f = self.frames[i]
+        rgb, mask = read_rgb(f.image), read_mask(f.mask)
+        if mask.shape != rgb.shape[:2]:
+            raise DataError(f"{f.mask}: mask size {mask.shape[::-1]} differs from image size {rgb.shape[1::-1]}")
+        depth = None
+        if self.load_depth:
+            if f.depth is None:
+                raise DataError(f"{self.dir / 'depth'}: no depth file for frame {f.name!r}")
+            depth = np.load(f.depth, allow_pickle=False).astype(np.float32)
+        return Sample(rgb=rgb, mask=mask, pose=read_pose(f.pose), K=self.K, name=f.name, depth_mm=depth)
+
+    def __repr__(self) -> str:
+        return f"SurgRIPESplit({str(self.root)!r}, {self.tool!r}, {self.split!r}, frames={len(self)})"

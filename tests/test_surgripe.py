@@ -1,0 +1,67 @@
+"""The reader loads the organisers' layout as it is: plain integer names, 3x4 poses, config.yaml keys."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from conftest import box_points
+
+from pico_dist.constants import OFFICIAL_DIAMETER_MM, official_K
+from pico_dist.data.surgripe import DataError, SurgRIPESplit, bbox_diagonal_mm, read_camera_config
+
+
+def test_reads_organisers_layout(organisers_root) -> None:
+    split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
+    assert len(split) == 12
+    s = split[3]
+    assert s.rgb.shape == (540, 960, 3) and s.rgb.dtype == np.uint8
+    assert s.mask.shape == (540, 960) and s.mask.dtype == bool and s.mask.any()
+    assert s.pose.shape == (3, 4) and s.pose.dtype == np.float64
+    np.testing.assert_allclose(s.K, official_K("LND"))
+    assert split.model_points.shape == (4000, 3)
+    assert split.diameter_mm == OFFICIAL_DIAMETER_MM["LND"]
+
+
+def test_natural_sort_pairs_frames(organisers_root) -> None:
+    split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
+    assert split.names == [str(i) for i in range(12)]  # 2 before 10
+    for i in (2, 10, 11):
+        assert split[i].name == str(i)
+        assert split[i].pose[0, 3] == pytest.approx(-20.0 + i)  # conftest encodes the index in t_x
+
+
+def test_diameter_of_unknown_tool_is_bbox_diagonal(tmp_path) -> None:
+    from conftest import write_organisers_layout
+
+    write_organisers_layout(tmp_path, tool="XYZ", splits=("TRAIN",), n=2)
+    split = SurgRIPESplit(tmp_path, "XYZ", "TRAIN")
+    assert split.diameter_mm == pytest.approx(bbox_diagonal_mm(box_points(4000, 0)))
+    assert split.diameter_mm == pytest.approx(np.linalg.norm([12, 5, 4]), rel=0.02)
+
+
+def test_plain_yaml_config(tmp_path) -> None:
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text("cam:\n  camera_matrix:\n    data: [1, 0, 2, 0, 3, 4, 0, 0, 1]\n  dist_coeff: null\n")
+    K, dist, model = read_camera_config(cfg)
+    np.testing.assert_array_equal(K, [[1, 0, 2], [0, 3, 4], [0, 0, 1]])
+    assert dist is None and model == "joint.npy"
+
+
+def test_bad_pose_names_the_file(organisers_root, tmp_path) -> None:
+    root = tmp_path / "copy"
+    shutil.copytree(organisers_root, root)
+    bad = root / "LND" / "TRAIN" / "pose" / "4.npy"
+    np.save(bad, np.eye(3))
+    split = SurgRIPESplit(root, "LND", "TRAIN")
+    with pytest.raises(DataError, match=r"4\.npy.*shape \(3, 3\)"):
+        split[4]
+
+
+def test_missing_pose_is_an_error(organisers_root, tmp_path) -> None:
+    root = tmp_path / "copy"
+    shutil.copytree(organisers_root, root)
+    (root / "LND" / "TRAIN" / "pose" / "7.npy").unlink()
+    with pytest.raises(DataError, match=r"frame '7' has no pose"):
+        SurgRIPESplit(root, "LND", "TRAIN")
