@@ -1,0 +1,23 @@
+"""PICO's loss terms, their registry, weights and the ablation presets."""
+
+from pico_dist.losses.config import (
+    DECODER_TERMS,
+    PAPER_ROWS,
+    PRESETS,
+    REGISTRY,
+    LossConfig,
+    NonFiniteLossError,
+    compute_losses,
+    per_sample_losses,
+)
+
+__all__ = [
+    "DECODER_TERMS",
+    "PAPER_ROWS",
+    "PRESETS",
+    "REGISTRY",
+    "LossConfig",
+    "NonFiniteLossError",
+    "compute_losses",
+    "per_sample_losses",
+]

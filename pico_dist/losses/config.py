@@ -1,0 +1,121 @@
+"""Loss configuration: a set of weighted terms from the registry, and the presets of the paper's Table 2."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+
+import torch
+from torch import Tensor
+
+from pico_dist.losses import terms
+
+#: name -> term(out, batch, **options). "projection" is the paper's hull term; "projection_soft" the differentiable one.
+REGISTRY: dict[str, Callable[..., Tensor]] = {
+    "seg": terms.loss_seg,
+    "depth": terms.loss_depth,
+    "projection": terms.loss_projection,
+    "projection_soft": terms.loss_projection_soft,
+    "points": terms.loss_points,
+    "rotation": terms.loss_rotation,
+    "translation_xy": terms.loss_translation_xy,
+    "translation_z": terms.loss_translation_z,
+}
+
+#: Terms that read the decoder's outputs (seg logits or depth).
+DECODER_TERMS = frozenset({"seg", "depth", "projection", "projection_soft"})
+
+_RT = {"rotation": 1.0, "translation_xy": 1.0, "translation_z": 1.0}
+PRESETS: dict[str, dict[str, float]] = {
+    "rt": dict(_RT),
+    "rt+seg": {**_RT, "seg": 1.0},
+    "rt+depth": {**_RT, "depth": 1.0},
+    "rt+seg+depth": {**_RT, "seg": 1.0, "depth": 1.0},
+    "full": {**_RT, "seg": 1.0, "depth": 1.0, "points": 1.0, "projection": 1.0},
+    "full-soft": {**_RT, "seg": 1.0, "depth": 1.0, "points": 1.0, "projection_soft": 1.0},
+}
+
+#: preset -> the "losses" label of the paper's Table 2 (published_ablation.csv).
+PAPER_ROWS: dict[str, str] = {
+    "rt": "translation+rotation",
+    "rt+seg": "+seg",
+    "rt+depth": "+depth",
+    "rt+seg+depth": "+seg+depth",
+    "full": "+seg+depth+points+projection",
+}
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss term is NaN or infinite; the message names the terms."""
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Weighted terms plus the options of the terms that have any."""
+
+    weights: dict[str, float] = field(default_factory=lambda: dict(PRESETS["full"]))
+    depth_si_lambda: float = 1.0
+    projection_hull: str = "concave"
+    projection_hull_ratio: float = 0.3
+    projection_hull_points: int = 256
+    soft_points: int = 512
+    soft_grid_px: int = 56
+    soft_sigma_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.weights) - set(REGISTRY))
+        if unknown:
+            raise ValueError(f"unknown loss term(s) {unknown}; known: {sorted(REGISTRY)}")
+        bad = {k: w for k, w in self.weights.items() if not (w >= 0)}
+        if bad:
+            raise ValueError(f"loss weights must be >= 0, got {bad}")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> LossConfig:
+        if name not in PRESETS:
+            raise ValueError(f"unknown loss preset {name!r}; choose one of {sorted(PRESETS)}")
+        return cls(weights=dict(PRESETS[name]), **overrides)
+
+    @property
+    def active(self) -> dict[str, float]:
+        return {k: w for k, w in self.weights.items() if w > 0}
+
+    @property
+    def needs_decoder(self) -> bool:
+        return bool(DECODER_TERMS & set(self.active))
+
+    def term(self, name: str) -> Callable[[dict, dict], Tensor]:
+        options = {
+            "depth": {"si_lambda": self.depth_si_lambda},
+            "projection": {
+                "hull": self.projection_hull,
+                "hull_ratio": self.projection_hull_ratio,
+                "hull_points": self.projection_hull_points,
+            },
+            "projection_soft": {
+                "soft_points": self.soft_points,
+                "soft_grid_px": self.soft_grid_px,
+                "soft_sigma_px": self.soft_sigma_px,
+            },
+        }.get(name, {})
+        return partial(REGISTRY[name], **options)
+
+
+def per_sample_losses(out: dict, batch: dict, config: LossConfig) -> dict[str, Tensor]:
+    """{term: unweighted per-sample loss (B,)} over the active terms (outputs cast to float32 first)."""
+    out = {k: v.float() for k, v in out.items()}
+    return {name: config.term(name)(out, batch) for name in config.active}
+
+
+def compute_losses(out: dict, batch: dict, config: LossConfig) -> tuple[Tensor, dict[str, Tensor]]:
+    """(weighted total, {term: unweighted batch mean}) over the active terms; raises NonFiniteLossError on NaN/inf."""
+    values = {name: v.mean() for name, v in per_sample_losses(out, batch, config).items()}
+    bad = [k for k, v in values.items() if not torch.isfinite(v.detach()).all()]
+    if bad:
+        raise NonFiniteLossError(
+            f"non-finite loss term(s): {', '.join(f'{k}={values[k].item()}' for k in bad)} (batch names: "
+            f"{list(batch.get('name', []))[:8]})"
+        )
+    total = sum(config.weights[k] * v for k, v in values.items())
+    return total, values

@@ -1,0 +1,35 @@
+"""Official pose metrics (DESIGN §2): per-frame errors, strict thresholds, and the `pose_metrics` summary."""
+
+from pico_dist.metrics.pose import (
+    PER_FRAME_KEYS,
+    PoseMetrics,
+    add_distance_mm,
+    add_pass,
+    adds_distance_mm,
+    cmd_pass,
+    pose_metrics,
+    proj2d_distance_px,
+    proj2d_pass,
+    rot_error_deg,
+    spearman,
+    trans_error_mm,
+    xy_error_mm,
+    z_error_mm,
+)
+
+__all__ = [
+    "PER_FRAME_KEYS",
+    "PoseMetrics",
+    "add_distance_mm",
+    "add_pass",
+    "adds_distance_mm",
+    "cmd_pass",
+    "pose_metrics",
+    "proj2d_distance_px",
+    "proj2d_pass",
+    "rot_error_deg",
+    "spearman",
+    "trans_error_mm",
+    "xy_error_mm",
+    "z_error_mm",
+]

@@ -1,0 +1,372 @@
+"""Official SurgRIPE / PICO pose metrics (DESIGN §2), numpy, in the style of bop_toolkit's ``pose_error.py``.
+
+Conventions: ``x_cam = R @ x_model + t`` (OpenCV camera, +z forward), rotations R (3,3), translations t (3,) in
+mm, model points (M,3) in mm, intrinsics K (3,3) in px. Every per-frame function is vectorised over a leading
+frame axis: pass R (N,3,3), t (N,3) and get (N,) back (a single frame without the leading axis gives a 0-d
+array). Computation is in float64.
+
+Per-frame quantities (then the mean over frames):
+
+- ``trans_error_mm   = ‖t_gt − t_pred‖``
+- ``rot_error_deg    = degrees(arccos(clip((min(tr(R_pred R_gtᵀ), 3) − 1) / 2, −1, 1)))``
+- ``add_distance_mm  = mean_i ‖(R_p x_i + t_p) − (R_g x_i + t_g)‖``; ADD(10%) passes when ``< 0.1·diameter``
+- ``adds_distance_mm = mean over ground-truth points of the distance to the nearest predicted point``
+- ``proj2d_distance_px = mean_i ‖π(K, R_p x_i + t_p) − π(K, R_g x_i + t_g)‖``; passes when ``< 5 px``
+- cmd5 passes when ``trans_error < 5 mm and rot_error < 5°``
+- ``xy_error_mm = ‖t_gt[:2] − t_pred[:2]‖``, ``z_error_mm = |t_gt[2] − t_pred[2]|`` (error analysis)
+
+All thresholds are strict (``<``): a frame exactly at the threshold fails.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from types import MappingProxyType
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import spearmanr
+
+__all__ = [
+    "PER_FRAME_KEYS",
+    "PoseMetrics",
+    "add_distance_mm",
+    "add_pass",
+    "adds_distance_mm",
+    "cmd_pass",
+    "pose_metrics",
+    "proj2d_distance_px",
+    "proj2d_pass",
+    "rot_error_deg",
+    "spearman",
+    "trans_error_mm",
+    "xy_error_mm",
+    "z_error_mm",
+]
+
+#: Keys of `PoseMetrics.per_frame`, in CSV column order.
+PER_FRAME_KEYS = ("trans_error_mm", "rot_error_deg", "add_mm", "adds_mm", "proj2d_px", "xy_error_mm", "z_error_mm")
+
+ADD_FRACTION = 0.1
+PROJ2D_THRESHOLD_PX = 5.0
+CMD_MAX_MM = 5.0
+CMD_MAX_DEG = 5.0
+ROTATION_TOL = 1e-3
+
+
+# --------------------------------------------------------------------------------------------------------------
+# shape helpers
+
+
+def _check_tail(name: str, a: np.ndarray, tail: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim < len(tail) or a.shape[a.ndim - len(tail) :] != tail:
+        want = "(N," + ",".join(map(str, tail)) + ")"
+        raise ValueError(f"{name} must have shape {want} (or {tail}), got {a.shape}")
+    return a
+
+
+def _check_rt(R: np.ndarray, t: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    R = _check_tail(f"R_{name}", R, (3, 3))
+    t = _check_tail(f"t_{name}", t, (3,))
+    if R.shape[:-2] != t.shape[:-1]:
+        raise ValueError(f"R_{name} {R.shape} and t_{name} {t.shape} disagree on the number of frames")
+    return R, t
+
+
+def _check_points(pts: np.ndarray) -> np.ndarray:
+    pts = np.asarray(pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
+        raise ValueError(f"model points must have shape (M,3) with M >= 1, got {pts.shape}")
+    return pts
+
+
+def _transform(R: np.ndarray, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """R (...,3,3), t (...,3), pts (M,3) -> (...,M,3) camera points mm."""
+    return pts @ np.swapaxes(R, -1, -2) + t[..., None, :]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# per-frame errors
+
+
+def trans_error_mm(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
+    """Translation error ``‖t_gt − t_pred‖``: t_pred, t_gt (N,3) mm -> (N,) mm."""
+    t_pred = _check_tail("t_pred", t_pred, (3,))
+    t_gt = _check_tail("t_gt", t_gt, (3,))
+    return np.linalg.norm(t_gt - t_pred, axis=-1)
+
+
+def rot_error_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
+    """Geodesic rotation error: R_pred, R_gt (N,3,3) -> (N,) degrees in [0, 180].
+
+    ``degrees(arccos(clip((min(tr(R_pred R_gtᵀ), 3) − 1) / 2, −1, 1)))``; the ``min``/``clip`` keep
+    ``rot_error(R, R)`` at exactly 0 (no NaN) when rounding pushes the trace above 3. Near 180° arccos is
+    ill-conditioned: float64 rounding of R gives errors of order 1e-6°.
+    """
+    R_pred = _check_tail("R_pred", R_pred, (3, 3))
+    R_gt = _check_tail("R_gt", R_gt, (3, 3))
+    trace = np.sum(R_pred * R_gt, axis=(-2, -1))  # tr(A Bᵀ) = Σ_ij A_ij B_ij
+    cos = np.clip((np.minimum(trace, 3.0) - 1.0) / 2.0, -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
+def add_distance_mm(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """ADD: mean distance between corresponding model points under the two poses.
+
+    R (N,3,3), t (N,3) mm, pts (M,3) mm -> (N,) mm: ``mean_i ‖(R_p x_i + t_p) − (R_g x_i + t_g)‖``.
+    """
+    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
+    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
+    pts = _check_points(pts)
+    diff = _transform(R_pred, t_pred, pts) - _transform(R_gt, t_gt, pts)
+    return np.linalg.norm(diff, axis=-1).mean(axis=-1)
+
+
+def adds_distance_mm(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """ADD-S: for each ground-truth-transformed point, the distance to the nearest predicted-transformed point.
+
+    R (N,3,3), t (N,3) mm, pts (M,3) mm -> (N,) mm, the mean over the M points (one KD-tree per frame).
+    Always ``0 <= ADD-S <= ADD``.
+    """
+    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
+    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
+    pts = _check_points(pts)
+    batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
+    X_pred = np.broadcast_to(_transform(R_pred, t_pred, pts), (*batch, *pts.shape)).reshape(-1, *pts.shape)
+    X_gt = np.broadcast_to(_transform(R_gt, t_gt, pts), (*batch, *pts.shape)).reshape(-1, *pts.shape)
+    out = np.empty(X_pred.shape[0], dtype=np.float64)
+    for i in range(X_pred.shape[0]):
+        dist, _ = cKDTree(X_pred[i]).query(X_gt[i], k=1, workers=-1)
+        out[i] = dist.mean()
+    return out.reshape(batch)
+
+
+def _project(X_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """X_cam (...,M,3) mm, K (...,3,3) -> uv (...,M,2) px. No clamping of z (points at z <= 0 give inf/garbage)."""
+    x = X_cam @ np.swapaxes(K, -1, -2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return x[..., :2] / x[..., 2:3]
+
+
+def proj2d_distance_px(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray, K: np.ndarray
+) -> np.ndarray:
+    """Mean 2D distance of the projected model points: R (N,3,3), t (N,3) mm, pts (M,3) mm, K (3,3) or (N,3,3) px
+    -> (N,) px. Not clamped: a prediction that puts points at or behind the camera plane gives inf/NaN, which
+    fails the 5 px threshold."""
+    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
+    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
+    pts = _check_points(pts)
+    K = _check_tail("K", K, (3, 3))
+    # X (N,M,3) @ Kᵀ (3,3) or (N,3,3): matmul batches over N in both cases
+    uv_pred = _project(_transform(R_pred, t_pred, pts), K)
+    uv_gt = _project(_transform(R_gt, t_gt, pts), K)
+    with np.errstate(invalid="ignore"):
+        return np.linalg.norm(uv_pred - uv_gt, axis=-1).mean(axis=-1)
+
+
+def xy_error_mm(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
+    """Image-plane part of the translation error ``‖t_gt[:2] − t_pred[:2]‖``: (N,3) mm -> (N,) mm."""
+    t_pred = _check_tail("t_pred", t_pred, (3,))
+    t_gt = _check_tail("t_gt", t_gt, (3,))
+    return np.linalg.norm(t_gt[..., :2] - t_pred[..., :2], axis=-1)
+
+
+def z_error_mm(t_pred: np.ndarray, t_gt: np.ndarray) -> np.ndarray:
+    """Depth part of the translation error ``|t_gt[2] − t_pred[2]|``: (N,3) mm -> (N,) mm."""
+    t_pred = _check_tail("t_pred", t_pred, (3,))
+    t_gt = _check_tail("t_gt", t_gt, (3,))
+    return np.abs(t_gt[..., 2] - t_pred[..., 2])
+
+
+# --------------------------------------------------------------------------------------------------------------
+# thresholds (strict)
+
+
+def add_pass(distance_mm: np.ndarray, diameter_mm: float, fraction: float = ADD_FRACTION) -> np.ndarray:
+    """ADD / ADD-S accuracy per frame: ``distance_mm < fraction · diameter_mm`` (default 10 %) -> bool (N,)."""
+    return np.asarray(distance_mm, dtype=np.float64) < fraction * float(diameter_mm)
+
+
+def proj2d_pass(distance_px: np.ndarray, threshold_px: float = PROJ2D_THRESHOLD_PX) -> np.ndarray:
+    """2D projection accuracy per frame: ``distance_px < threshold_px`` (default 5 px) -> bool (N,)."""
+    return np.asarray(distance_px, dtype=np.float64) < threshold_px
+
+
+def cmd_pass(
+    trans_error_mm: np.ndarray, rot_error_deg: np.ndarray, max_mm: float = CMD_MAX_MM, max_deg: float = CMD_MAX_DEG
+) -> np.ndarray:
+    """n cm n° accuracy per frame (default 5 mm 5°): ``trans < max_mm and rot < max_deg`` -> bool (N,)."""
+    trans = np.asarray(trans_error_mm, dtype=np.float64)
+    rot = np.asarray(rot_error_deg, dtype=np.float64)
+    return (trans < max_mm) & (rot < max_deg)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# correlation
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation of two (N,) series; NaN (silently) when N < 2, a series is constant, or a value
+    is not finite."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1)
+    b = np.asarray(b, dtype=np.float64).reshape(-1)
+    if a.shape != b.shape:
+        raise ValueError(f"spearman needs two series of the same length, got {a.shape} and {b.shape}")
+    if a.size < 2 or not (np.isfinite(a).all() and np.isfinite(b).all()):
+        return math.nan
+    if np.all(a == a[0]) or np.all(b == b[0]):
+        return math.nan
+    return float(spearmanr(a, b).statistic)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# top level
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PoseMetrics:
+    """Means over ``n_frames`` frames of the official metrics (DESIGN §2); accuracies are fractions in [0, 1].
+
+    ``per_frame`` maps each name in `PER_FRAME_KEYS` to a read-only (N,) array; ``per_frame_pass`` maps
+    ``add_10``, ``adds_10``, ``proj2d_5px``, ``cmd5`` to read-only (N,) bool arrays.
+    """
+
+    trans_error_mm: float
+    rot_error_deg: float
+    add_10: float
+    add_mean_mm: float
+    adds_10: float
+    adds_mean_mm: float
+    proj2d_5px: float
+    cmd5: float
+    xy_error_mm: float
+    z_error_mm: float
+    spearman_z_add: float
+    spearman_xy_add: float
+    n_frames: int
+    per_frame: Mapping[str, np.ndarray] = field(repr=False)
+    per_frame_pass: Mapping[str, np.ndarray] = field(repr=False)
+
+    def as_dict(self) -> dict[str, float]:
+        """The scalar fields as a flat ``{name: float}`` (n_frames included), e.g. for ``mlflow.log_metrics``."""
+        return {f.name: float(getattr(self, f.name)) for f in fields(self) if f.name not in _MAPPING_FIELDS}
+
+    def per_frame_table(self) -> list[dict[str, float | int | bool]]:
+        """One dict per frame: ``frame`` index, every `PER_FRAME_KEYS` value, and the pass flags (for CSV)."""
+        rows: list[dict[str, float | int | bool]] = []
+        for i in range(self.n_frames):
+            row: dict[str, float | int | bool] = {"frame": i}
+            row.update({k: float(v[i]) for k, v in self.per_frame.items()})
+            row.update({k: bool(v[i]) for k, v in self.per_frame_pass.items()})
+            rows.append(row)
+        return rows
+
+
+_MAPPING_FIELDS = ("per_frame", "per_frame_pass")
+
+
+def _check_pose_batch(name: str, P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, dtype=np.float64)
+    if P.ndim != 3 or P.shape[1:] != (3, 4):
+        hint = " (a bare rotation where a [R|t] pose belongs?)" if P.shape[-2:] == (3, 3) else ""
+        raise ValueError(f"{name} must be (N,3,4) [R|t] poses, got shape {P.shape}{hint}")
+    if P.shape[0] == 0:
+        raise ValueError(f"{name} holds no frames (N == 0); metrics need at least one frame")
+    bad = ~np.isfinite(P).all(axis=(1, 2))
+    if bad.any():
+        raise ValueError(f"{name} has non-finite values (NaN/inf) in frames {np.flatnonzero(bad)[:10].tolist()}")
+    return P
+
+
+def pose_metrics(
+    P_pred: np.ndarray, P_gt: np.ndarray, model_points: np.ndarray, diameter_mm: float, K: np.ndarray
+) -> PoseMetrics:
+    """All official metrics for N frames.
+
+    P_pred, P_gt (N,3,4) [R|t] poses, t in mm; model_points (M,3) mm; diameter_mm the model diameter (ADD
+    threshold 0.1·diameter); K (3,3) or (N,3,3) px. R_gt must be a rotation (‖RᵀR − I‖_F <= 1e-3, det > 0);
+    R_pred need only be finite. Raises ValueError naming the problem for any malformed input.
+    """
+    P_pred = _check_pose_batch("P_pred", P_pred)
+    P_gt = _check_pose_batch("P_gt", P_gt)
+    n = P_pred.shape[0]
+    if P_gt.shape[0] != n:
+        raise ValueError(f"P_pred has {n} frames but P_gt has {P_gt.shape[0]}")
+
+    pts = np.asarray(model_points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"model_points must have shape (M,3), got {pts.shape}")
+    if pts.shape[0] == 0:
+        raise ValueError("model_points is empty (M == 0)")
+    if not np.isfinite(pts).all():
+        raise ValueError("model_points has non-finite values (NaN/inf)")
+
+    d = float(diameter_mm)
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"diameter_mm must be a positive finite number, got {diameter_mm!r}")
+
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) and K.shape != (n, 3, 3):
+        raise ValueError(f"K must be (3,3) or (N,3,3) with N={n}, got {K.shape}")
+    if not np.isfinite(K).all():
+        raise ValueError("K has non-finite values (NaN/inf)")
+
+    R_pred, t_pred = P_pred[:, :, :3], P_pred[:, :, 3]
+    R_gt, t_gt = P_gt[:, :, :3], P_gt[:, :, 3]
+    orth = np.linalg.norm(np.swapaxes(R_gt, -1, -2) @ R_gt - np.eye(3), axis=(-2, -1))
+    bad = np.flatnonzero(orth > ROTATION_TOL)
+    if bad.size:
+        raise ValueError(
+            f"R_gt is not a rotation (‖RᵀR − I‖ > {ROTATION_TOL}) in frames {bad[:10].tolist()} "
+            f"(max deviation {orth.max():.3g})"
+        )
+    refl = np.flatnonzero(np.linalg.det(R_gt) <= 0)
+    if refl.size:
+        raise ValueError(f"R_gt is a reflection (det <= 0), not a rotation, in frames {refl[:10].tolist()}")
+
+    per = {
+        "trans_error_mm": trans_error_mm(t_pred, t_gt),
+        "rot_error_deg": rot_error_deg(R_pred, R_gt),
+        "add_mm": add_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
+        "adds_mm": adds_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
+        "proj2d_px": proj2d_distance_px(R_pred, t_pred, R_gt, t_gt, pts, K),
+        "xy_error_mm": xy_error_mm(t_pred, t_gt),
+        "z_error_mm": z_error_mm(t_pred, t_gt),
+    }
+    passes = {
+        "add_10": add_pass(per["add_mm"], d),
+        "adds_10": add_pass(per["adds_mm"], d),
+        "proj2d_5px": proj2d_pass(per["proj2d_px"]),
+        "cmd5": cmd_pass(per["trans_error_mm"], per["rot_error_deg"]),
+    }
+    return PoseMetrics(
+        trans_error_mm=float(per["trans_error_mm"].mean()),
+        rot_error_deg=float(per["rot_error_deg"].mean()),
+        add_10=float(passes["add_10"].mean()),
+        add_mean_mm=float(per["add_mm"].mean()),
+        adds_10=float(passes["adds_10"].mean()),
+        adds_mean_mm=float(per["adds_mm"].mean()),
+        proj2d_5px=float(passes["proj2d_5px"].mean()),
+        cmd5=float(passes["cmd5"].mean()),
+        xy_error_mm=float(per["xy_error_mm"].mean()),
+        z_error_mm=float(per["z_error_mm"].mean()),
+        spearman_z_add=spearman(per["z_error_mm"], per["add_mm"]),
+        spearman_xy_add=spearman(per["xy_error_mm"], per["add_mm"]),
+        n_frames=n,
+        per_frame=MappingProxyType({k: _readonly(v) for k, v in per.items()}),
+        per_frame_pass=MappingProxyType({k: _readonly(v) for k, v in passes.items()}),
+    )
