@@ -24,7 +24,7 @@ from pico_dist.data.synthetic import generate_dataset
 
 def time_generation(out: Path, frames: int, workers: int) -> float:
     start = time.perf_counter()
-    generate_dataset(out, tools=("LND",), counts={"TRAIN": frames, "TEST": 0, "TEST_OCC": 0}, workers=workers)
+    generate_dataset(out, tools=("LND",), counts={"TRAIN": frames, "TEST": 0, "TEST_OCC": 0}, workers=workers, progress=False)
     return time.perf_counter() - start
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from pico_dist.constants import TOOLS
 
@@ -38,6 +39,17 @@ def _data_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    from pico_dist.train.evaluate import evaluate_checkpoint
+
+    device = args.device or ("cuda" if __import__("torch").cuda.is_available() else "cpu")
+    out = args.out or str(Path(args.checkpoint).resolve().parent.parent / "eval")
+    report = evaluate_checkpoint(args.checkpoint, args.data, args.tool, args.splits, out, device=device)
+    print(report.markdown)
+    print(f"\nwrote predictions, tables and the error-decomposition plot to {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pico-dist", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -55,6 +67,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check-data", help="validate a SurgRIPE-layout root; exit 1 on any problem")
     p.add_argument("root")
     p.set_defaults(func=_check_data)
+
+    p = sub.add_parser("evaluate", help="official metrics of a checkpoint on test splits, beside the published ones")
+    p.add_argument("--checkpoint", required=True, help="a pico_dist checkpoint (runs/<run>/checkpoints/best.pt)")
+    p.add_argument("--data", required=True, help="SurgRIPE-layout root")
+    p.add_argument("--tool", default="LND")
+    p.add_argument("--splits", nargs="+", default=["TEST", "TEST_OCC"])
+    p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
+    p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
+    p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("data-summary", help="frames, depth range, mask sizes and pseudo-depth error per split")
     p.add_argument("root")

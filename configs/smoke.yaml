@@ -1,0 +1,29 @@
+# Seconds on a CPU: for tests. Point data.root at a (synthetic) data set.
+data:
+  root: data/smoke
+  tool: LND
+  image_size: 64
+  max_frames: 16
+  val_fraction: 0.25
+  num_workers: 0
+  n_model_points: 256
+model:
+  encoder: resnet18
+  encoder_weights: null
+loss:
+  preset: full
+  projection_hull_points: 128
+train:
+  epochs: 2
+  batch_size: 4
+  lr: 1.0e-3
+  patience: 10
+  output_dir: runs/smoke
+  log_every_steps: 1
+eval:
+  at_end: true
+  splits: [TEST]
+  batch_size: 8
+tracking:
+  enabled: false
+  experiment: pico-smoke

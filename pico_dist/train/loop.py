@@ -1,0 +1,402 @@
+"""The PICO training loop under Hugging Face Accelerate, readable top to bottom.
+
+One process or many (DDP; DeepSpeed ZeRO-2 through an accelerate config file). On a machine without CUDA
+the Accelerator is built with ``cpu=True`` so that ``accelerate launch --multi_gpu --num_processes N`` runs N
+real gloo ranks. Every rank validates its shard; predictions and per-sample losses are gathered without the
+distributed sampler's duplicates; only the main process writes files and logs to MLflow.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from accelerate import Accelerator, DistributedDataParallelKwargs
+from accelerate.utils import DistributedType, set_seed
+from torch.utils.data import DataLoader
+from tqdm.auto import tqdm
+
+from pico_dist.data.dataset import PICODataset, train_val_split
+from pico_dist.data.sampler import EpochShuffleSampler
+from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.losses import LossConfig, compute_losses, per_sample_losses
+from pico_dist.losses.terms import predicted_translation
+from pico_dist.metrics import pose_metrics
+from pico_dist.models import PICO
+from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from pico_dist.train.config import JobConfig, flatten, save_config
+from pico_dist.train.early_stopping import EarlyStopping
+from pico_dist.train.tracking import Tracker, check_tracking_uri, resolve_tracking_uri, system_facts
+
+
+@dataclass
+class TrainResult:
+    output_dir: str
+    world_size: int
+    epochs_run: int
+    best_epoch: int
+    best_metric: float | None
+    stopped_epoch: int | None
+    monitor: str
+    samples_per_s: float
+    data_wait_fraction: float
+    run_id: str | None = None
+    history: list[dict[str, float]] = field(default_factory=list)
+    evaluation: dict[str, Any] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------- building blocks
+
+
+def build_accelerator(cfg: JobConfig, loss_cfg: LossConfig) -> Accelerator:
+    """CPU (gloo) when no GPU is present; bf16 on GPUs that have it when mixed_precision=auto."""
+    cuda = torch.cuda.is_available()
+    mp = cfg.train.mixed_precision
+    if mp == "auto":
+        mp = "bf16" if cuda and torch.cuda.is_bf16_supported() else "no"
+    if not cuda:
+        mp = "no"
+    # Heads that no active term reads get no gradient: DDP must then be told to expect unused parameters.
+    active = set(loss_cfg.active)
+    seg_used = bool(active & {"seg", "projection", "projection_soft"})
+    uses_all_heads = seg_used and "depth" in active
+    ddp = DistributedDataParallelKwargs(find_unused_parameters=not uses_all_heads)
+    return Accelerator(
+        cpu=not cuda,
+        mixed_precision=mp,
+        gradient_accumulation_steps=cfg.train.grad_accum_steps,
+        kwargs_handlers=[ddp],
+    )
+
+
+def build_datasets(cfg: JobConfig) -> tuple[SurgRIPESplit, PICODataset, PICODataset]:
+    """TRAIN split 90:10 (seeded) into train/val datasets; augmentation on train only."""
+    d = cfg.data
+    split = SurgRIPESplit(d.root, d.tool, d.train_split)
+    n = len(split) if d.max_frames is None else min(d.max_frames, len(split))
+    train_idx, val_idx = train_val_split(n, d.val_fraction, d.split_seed)
+    if not val_idx:
+        raise ValueError(f"{split.dir}: {n} frames leave no validation frame with val_fraction={d.val_fraction}")
+    dcfg = d.dataset_config()
+    train_ds = PICODataset(split, train_idx, dcfg, d.cache_dir, train=True)
+    val_ds = PICODataset(split, val_idx, dcfg, d.cache_dir, train=False)
+    return split, train_ds, val_ds
+
+
+def build_model(cfg: JobConfig) -> PICO:
+    m = cfg.model
+    return PICO(m.encoder, m.encoder_weights, m.rotation)
+
+
+def build_scheduler(optimizer: torch.optim.Optimizer, cfg: JobConfig) -> torch.optim.lr_scheduler.LambdaLR:
+    """Per-epoch schedule: linear warm-up, then constant / cosine / step decay."""
+    t = cfg.train
+
+    def factor(epoch: int) -> float:
+        if epoch < t.warmup_epochs:
+            return (epoch + 1) / (t.warmup_epochs + 1)
+        if t.lr_schedule == "cosine":
+            span = max(1, t.epochs - t.warmup_epochs)
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (epoch - t.warmup_epochs) / span)))
+        if t.lr_schedule == "step":
+            return t.lr_gamma ** ((epoch - t.warmup_epochs) // t.lr_step_epochs)
+        return 1.0
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def predicted_pose(out: dict, batch: dict) -> torch.Tensor:
+    """Camera pose P_pred (B,3,4) mm from the network's R, xy and z and the batch's crop boxes."""
+    out = {k: v.float() for k, v in out.items()}
+    return torch.cat([out["R"], predicted_translation(out, batch).unsqueeze(-1)], dim=-1)
+
+
+# ---------------------------------------------------------------- one step, one epoch, one validation
+
+
+def training_step(
+    model: torch.nn.Module,
+    batch: dict,
+    optimizer: torch.optim.Optimizer,
+    loss_cfg: LossConfig,
+    accelerator: Accelerator,
+    clip_grad_norm: float | None = None,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Forward, the weighted loss, backward (accumulated), optional clipping, optimiser step."""
+    with accelerator.accumulate(model):
+        out = model(batch["image"], decoder=loss_cfg.needs_decoder)
+        total, terms = compute_losses(out, batch, loss_cfg)
+        accelerator.backward(total)
+        if clip_grad_norm and accelerator.sync_gradients:
+            accelerator.clip_grad_norm_(model.parameters(), clip_grad_norm)
+        optimizer.step()
+        optimizer.zero_grad(set_to_none=True)
+    return total.detach(), {k: v.detach() for k, v in terms.items()}
+
+
+def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobConfig, epoch: int) -> dict[str, float]:
+    """Mean loss terms over the epoch (all ranks), samples/s and the share of time spent waiting for data."""
+    model.train()
+    sums: dict[str, torch.Tensor] = defaultdict(lambda: torch.zeros((), device=accelerator.device))
+    count = torch.zeros((), device=accelerator.device)
+    steps = len(loader) if cfg.train.max_steps_per_epoch is None else min(len(loader), cfg.train.max_steps_per_epoch)
+    bar = tqdm(total=steps, desc=f"epoch {epoch}", disable=not accelerator.is_local_main_process, leave=False)
+    wait_s, start = 0.0, time.perf_counter()
+    it = iter(loader)
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        batch = next(it)
+        wait_s += time.perf_counter() - t0
+        total, terms = training_step(model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm)
+        b = batch["image"].shape[0]
+        sums["loss"] += total * b
+        for k, v in terms.items():
+            sums[k] += v * b
+        count += b
+        bar.set_postfix(loss=f"{total.item():.3f}")
+        bar.update()
+    bar.close()
+    elapsed = time.perf_counter() - start
+    keys = sorted(sums)
+    reduced = accelerator.reduce(torch.stack([sums[k] for k in keys] + [count]), reduction="sum")
+    n = reduced[-1].clamp_min(1)
+    logs = {f"train/{k}": (reduced[i] / n).item() for i, k in enumerate(keys)}
+    logs["perf/samples_per_s"] = n.item() / elapsed
+    logs["perf/data_wait_fraction"] = wait_s / elapsed
+    return logs
+
+
+@torch.no_grad()
+def validate(model, loader, loss_cfg: LossConfig, accelerator: Accelerator, split: SurgRIPESplit) -> dict[str, float]:
+    """Per-sample losses and poses gathered across ranks (no duplicates), then the official metrics."""
+    model.eval()
+    parts: dict[str, list[torch.Tensor]] = defaultdict(list)
+    for batch in loader:
+        out = model(batch["image"], decoder=loss_cfg.needs_decoder)
+        record = {f"loss/{k}": v for k, v in per_sample_losses(out, batch, loss_cfg).items()}
+        record["P_pred"] = predicted_pose(out, batch)
+        record["P_gt"] = batch["pose"]
+        for k, v in accelerator.gather_for_metrics(record).items():
+            parts[k].append(v.float().cpu())
+    cat = {k: torch.cat(v) for k, v in parts.items()}
+    logs = {f"val/{k.removeprefix('loss/')}": v.mean().item() for k, v in cat.items() if k.startswith("loss/")}
+    logs["val/loss"] = sum(loss_cfg.weights[k.removeprefix("val/")] * v for k, v in logs.items())
+    metrics = pose_metrics(
+        cat["P_pred"].double().numpy(),
+        cat["P_gt"].double().numpy(),
+        loader.dataset.model_points.double().numpy(),
+        split.diameter_mm,
+        split.K,
+    )
+    logs.update({f"val/{k}": v for k, v in metrics.as_dict().items()})
+    return logs
+
+
+# ---------------------------------------------------------------- checkpoints
+
+
+def checkpoint_payload(accelerator, model, optimizer, scheduler, cfg, epoch, stopper, history) -> dict[str, Any]:
+    """Everything a resume needs. Under DeepSpeed the optimiser state is sharded: it lives in ``last_state/``
+    (``accelerator.save_state``) and the payload keeps the full model weights only."""
+    sharded = accelerator.distributed_type == DistributedType.DEEPSPEED
+    return {
+        "model": accelerator.get_state_dict(model),
+        "optimizer": None if sharded else optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "epoch": epoch,
+        "rng": rng_state(),
+        "config": cfg.to_dict(),
+        "metric": {"name": cfg.train.monitor, "value": stopper.best, "best_epoch": stopper.best_epoch},
+        "early_stopping": stopper.state_dict(),
+        "history": history,
+    }
+
+
+def resume_path(cfg: JobConfig) -> Path | None:
+    r = cfg.train.resume
+    if r == "none":
+        return None
+    path = Path(cfg.train.output_dir) / "checkpoints" / "last.pt" if r == "auto" else Path(r)
+    if r == "auto" and not path.is_file():
+        return None  # nothing to resume yet: start fresh
+    if not path.is_file():
+        raise FileNotFoundError(f"train.resume={r}: checkpoint {path} does not exist")
+    return path
+
+
+# ---------------------------------------------------------------- the run
+
+
+def train(cfg: JobConfig) -> TrainResult:
+    loss_cfg = cfg.loss.loss_config()
+    accelerator = build_accelerator(cfg, loss_cfg)
+    out_dir = Path(cfg.train.output_dir)
+    ckpt_dir = out_dir / "checkpoints"
+
+    # Fail before any work if the tracking server is unreachable (every rank checks, so none hangs).
+    uri = resolve_tracking_uri(cfg.tracking.tracking_uri) if cfg.tracking.enabled else None
+    if uri is not None:
+        check_tracking_uri(uri)
+
+    set_seed(cfg.train.seed)
+    split, train_ds, val_ds = build_datasets(cfg)
+    # Workers are re-created each epoch (not persistent) so that their seeds follow the epoch's seed.
+    loader_kw = dict(num_workers=cfg.data.num_workers)
+    sampler = EpochShuffleSampler(len(train_ds), cfg.train.seed)
+    train_loader = DataLoader(train_ds, batch_size=cfg.train.batch_size, sampler=sampler, **loader_kw)
+    val_loader = DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False, **loader_kw)
+
+    model = build_model(cfg)
+    if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
+        model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
+    scheduler = build_scheduler(optimizer, cfg)  # stepped per epoch, so not prepared
+    model, optimizer, train_loader, val_loader = accelerator.prepare(model, optimizer, train_loader, val_loader)
+
+    stopper = EarlyStopping(cfg.train.patience, cfg.train.monitor_mode, cfg.train.min_delta)
+    history: list[dict[str, float]] = []
+    start_epoch = 0
+    resume = resume_path(cfg)
+    if resume is not None:
+        ckpt = load_checkpoint(resume)
+        if ckpt["optimizer"] is None:  # DeepSpeed: sharded model/optimizer state saved by accelerate
+            accelerator.load_state(str(resume.parent / "last_state"))
+        else:
+            accelerator.unwrap_model(model).load_state_dict(ckpt["model"])
+            optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        stopper.load_state_dict(ckpt["early_stopping"])
+        history = list(ckpt["history"])
+        set_rng_state(ckpt["rng"])
+        start_epoch = ckpt["epoch"] + 1
+        accelerator.print(f"resumed from {resume} at epoch {start_epoch}")
+
+    tracker = Tracker(
+        accelerator.is_main_process and cfg.tracking.enabled, uri, cfg.tracking.experiment, cfg.tracking.run_name
+    )
+    if accelerator.is_main_process:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, out_dir / "config.yaml")
+        facts = system_facts(
+            accelerator.num_processes,
+            str(accelerator.device),
+            accelerator.mixed_precision,
+            str(accelerator.distributed_type),
+        )
+        tracker.log_params(flatten(cfg.to_dict()))
+        tracker.set_tags({"preset": cfg.loss.preset, "tool": cfg.data.tool, "encoder": cfg.model.encoder, **facts})
+        tracker.log_artifact(out_dir / "config.yaml")
+        accelerator.print(
+            f"world size {accelerator.num_processes} ({accelerator.distributed_type}), device {accelerator.device}, "
+            f"{len(train_ds)} train / {len(val_ds)} val frames, preset {cfg.loss.preset}"
+        )
+
+    epoch = start_epoch - 1
+    for epoch in range(start_epoch, cfg.train.epochs):
+        set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
+        sampler.set_epoch(epoch)
+        logs = train_one_epoch(model, train_loader, optimizer, loss_cfg, accelerator, cfg, epoch)
+        logs.update(validate(model, val_loader, loss_cfg, accelerator, split))
+        logs["lr"] = optimizer.param_groups[0]["lr"]
+        scheduler.step()
+        if cfg.train.monitor not in logs:
+            raise KeyError(f"train.monitor={cfg.train.monitor!r} is not a logged value; choose one of {sorted(logs)}")
+        improved = stopper.step(logs[cfg.train.monitor], epoch)
+        logs["epoch"] = epoch
+        history.append(logs)
+        accelerator.wait_for_everyone()
+        if accelerator.distributed_type == DistributedType.DEEPSPEED:
+            accelerator.save_state(str(ckpt_dir / "last_state"))  # collective: every rank writes its shard
+        state_dict_payload = checkpoint_payload(
+            accelerator, model, optimizer, scheduler, cfg, epoch, stopper, history
+        )  # get_state_dict gathers on every rank under ZeRO
+        if accelerator.is_main_process:
+            save_checkpoint(ckpt_dir / "last.pt", state_dict_payload)
+            if improved:
+                save_checkpoint(ckpt_dir / "best.pt", state_dict_payload)
+            tracker.log_metrics({k: v for k, v in logs.items() if k != "epoch"}, step=epoch)
+            (out_dir / "history.json").write_text(json.dumps(history, indent=1))
+            accelerator.print(
+                f"epoch {epoch}: train/loss {logs['train/loss']:.4f} val/loss {logs['val/loss']:.4f} "
+                f"val/trans {logs['val/trans_error_mm']:.2f} mm val/rot {logs['val/rot_error_deg']:.2f} deg"
+                + (" (best)" if improved else f" ({stopper.stale}/{stopper.patience} without improvement)")
+            )
+        stop = torch.tensor(float(stopper.should_stop), device=accelerator.device)
+        if accelerator.reduce(stop, reduction="max").item() > 0:  # all ranks agree
+            accelerator.print(f"early stop at epoch {epoch}: best epoch {stopper.best_epoch}")
+            break
+    accelerator.wait_for_everyone()
+
+    epochs_run = len(history)
+    result = TrainResult(
+        output_dir=str(out_dir),
+        world_size=accelerator.num_processes,
+        epochs_run=epochs_run,
+        best_epoch=stopper.best_epoch,
+        best_metric=stopper.best,
+        stopped_epoch=stopper.stopped_epoch,
+        monitor=cfg.train.monitor,
+        samples_per_s=float(np.mean([h["perf/samples_per_s"] for h in history])) if history else 0.0,
+        data_wait_fraction=float(np.mean([h["perf/data_wait_fraction"] for h in history])) if history else 0.0,
+        run_id=tracker.run_id,
+        history=history,
+    )
+    if accelerator.is_main_process:
+        _finish(cfg, result, tracker, out_dir, ckpt_dir, accelerator.device)
+    accelerator.wait_for_everyone()
+    accelerator.end_training()
+    return result
+
+
+def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path, ckpt_dir: Path, device) -> None:
+    """Main process: curves, the final evaluation on the test splits, summary, artifacts."""
+    from pico_dist.reports.plots import training_curves_plot
+    from pico_dist.train.evaluate import evaluate_checkpoint
+
+    status = "FINISHED"
+    try:
+        if result.history:
+            series = {
+                k: [h[k] for h in result.history]
+                for k in ("train/loss", "val/loss", "val/trans_error_mm", "val/rot_error_deg", "val/add_10")
+                if k in result.history[0]
+            }
+            tracker.log_artifact(training_curves_plot(series, out_dir / "training_curves.png"), "plots")
+        tracker.set_tags({"best_epoch": result.best_epoch, "stopped_epoch": result.stopped_epoch})
+        best = ckpt_dir / f"{cfg.eval.checkpoint}.pt"
+        if cfg.eval.at_end and best.is_file():
+            report = evaluate_checkpoint(
+                best,
+                cfg.data.root,
+                cfg.data.tool,
+                cfg.eval.splits,
+                out_dir / "eval",
+                device=device,
+                skip_missing=True,
+                cache_dir=cfg.data.cache_dir,
+            )
+            result.evaluation = report.summary()
+            if report.markdown:
+                print(report.markdown)
+            tracker.log_metrics(report.flat_metrics(), step=result.epochs_run)
+            for path in report.files():
+                tracker.log_artifact(path, "results")
+        if cfg.tracking.log_checkpoint and best.is_file():
+            tracker.log_artifact(best, "checkpoints")
+    except BaseException:
+        status = "FAILED"
+        raise
+    finally:
+        (out_dir / "summary.json").write_text(
+            json.dumps({k: v for k, v in asdict(result).items() if k != "history"}, indent=2, default=str)
+        )
+        tracker.log_artifact(out_dir / "summary.json")
+        tracker.log_artifact(out_dir / "history.json")
+        tracker.end(status)

@@ -1,0 +1,119 @@
+"""MLflow tracking: where runs go, a reachability check before training, and what a run logs.
+
+Tracking URI: ``tracking.tracking_uri``, else ``$MLFLOW_TRACKING_URI``, else an absolute
+``sqlite:///<cwd>/mlflow.db`` (absolute, because Ray Tune changes directory per trial; MLflow 3.x has no
+``file:`` store). Only the main process logs.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import requests
+
+
+class TrackingUnavailable(RuntimeError):
+    """The tracking server cannot be reached (raised before training starts)."""
+
+
+def resolve_tracking_uri(configured: str | None = None) -> str:
+    uri = configured or os.environ.get("MLFLOW_TRACKING_URI")
+    if uri:
+        return uri
+    return f"sqlite:///{(Path.cwd() / 'mlflow.db').resolve()}"
+
+
+def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
+    """Raise TrackingUnavailable with a clear message unless ``uri`` can take a run."""
+    if uri.startswith(("http://", "https://")):
+        health = uri.rstrip("/") + "/health"
+        try:
+            r = requests.get(health, timeout=timeout_s)
+        except requests.RequestException as e:
+            raise TrackingUnavailable(
+                f"MLflow tracking server {uri} cannot be reached ({type(e).__name__}); start it (e.g. `mlflow server "
+                f"--backend-store-uri sqlite:///$PWD/mlflow.db`), fix MLFLOW_TRACKING_URI or set tracking.enabled=false"
+            ) from e
+        if r.status_code != 200:
+            raise TrackingUnavailable(f"MLflow tracking server {uri}: {health} answered HTTP {r.status_code}")
+    elif uri.startswith("sqlite:///"):
+        db = Path(uri.removeprefix("sqlite:///"))
+        if not db.is_absolute():
+            raise TrackingUnavailable(f"tracking URI {uri}: use an absolute sqlite path (Tune changes directory)")
+        if not os.access(db.parent if db.parent.exists() else Path.cwd(), os.W_OK):
+            raise TrackingUnavailable(f"tracking URI {uri}: {db.parent} is not writable")
+    elif uri.startswith("file:") or "://" not in uri:
+        raise TrackingUnavailable(
+            f"tracking URI {uri}: MLflow 3.x's file store is not supported; use sqlite:/// or http://"
+        )
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=False)
+        return out.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def system_facts(world_size: int, device: str, mixed_precision: str, distributed_type: str) -> dict[str, Any]:
+    import accelerate
+    import torch
+    import torchvision
+
+    return {
+        "world_size": world_size,
+        "device": device,
+        "distributed_type": distributed_type,
+        "mixed_precision": mixed_precision,
+        "torch_version": torch.__version__,
+        "torchvision_version": torchvision.__version__,
+        "accelerate_version": accelerate.__version__,
+        "python_version": platform.python_version(),
+        "hostname": platform.node(),
+        "git_commit": git_commit(),
+    }
+
+
+class Tracker:
+    """A thin MLflow run: params, per-step metrics, tags, artifacts. ``enabled=False`` makes every call a no-op."""
+
+    def __init__(self, enabled: bool, uri: str | None = None, experiment: str = "pico", run_name: str | None = None):
+        self.enabled = enabled
+        self.run_id: str | None = None
+        self.uri = resolve_tracking_uri(uri) if enabled else None
+        if not enabled:
+            return
+        check_tracking_uri(self.uri)
+        import mlflow
+
+        self._mlflow = mlflow
+        mlflow.set_tracking_uri(self.uri)
+        mlflow.set_experiment(experiment)
+        self.run_id = mlflow.start_run(run_name=run_name).info.run_id
+
+    def log_params(self, params: dict[str, Any]) -> None:
+        if self.enabled:
+            self._mlflow.log_params({k: ("None" if v is None else str(v)[:500]) for k, v in params.items()})
+
+    def set_tags(self, tags: dict[str, Any]) -> None:
+        if self.enabled:
+            self._mlflow.set_tags({k: str(v) for k, v in tags.items()})
+
+    def log_metrics(self, metrics: dict[str, float], step: int) -> None:
+        if self.enabled:
+            clean = {k.replace("@", "_"): float(v) for k, v in metrics.items() if v == v}  # drop NaN
+            self._mlflow.log_metrics(clean, step=step)
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        if self.enabled and Path(path).exists():
+            self._mlflow.log_artifact(str(path), artifact_path=artifact_path)
+
+    def end(self, status: str = "FINISHED") -> None:
+        if self.enabled and self.run_id is not None:
+            self._mlflow.end_run(status=status)
+            self.run_id = None

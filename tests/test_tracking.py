@@ -1,0 +1,156 @@
+"""MLflow for real: a `mlflow server` on localhost with a sqlite backend, a smoke run against it, and
+everything read back through MlflowClient. Never mocked."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import requests
+
+from pico_dist.losses import PRESETS
+from pico_dist.train.tracking import TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def mlflow_server(tmp_path):
+    port = free_port()
+    cmd = [
+        str(BIN / "mlflow"),
+        "server",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--workers",
+        "1",
+        "--backend-store-uri",
+        f"sqlite:///{tmp_path / 'mlflow.db'}",
+        "--artifacts-destination",
+        str(tmp_path / "artifacts"),
+    ]
+    log = open(tmp_path / "server.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path)
+    uri = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            if requests.get(f"{uri}/health", timeout=1).status_code == 200:
+                break
+        except requests.RequestException:
+            time.sleep(0.5)
+        if proc.poll() is not None:
+            raise RuntimeError((tmp_path / "server.log").read_text())
+    else:
+        proc.kill()
+        raise RuntimeError("mlflow server did not come up: " + (tmp_path / "server.log").read_text()[-2000:])
+    yield uri
+    proc.terminate()
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    log.close()
+
+
+def test_default_uri_is_an_absolute_sqlite_file(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert resolve_tracking_uri() == f"sqlite:///{tmp_path.resolve() / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example.invalid:5000")
+    assert resolve_tracking_uri() == "http://example.invalid:5000"
+    assert resolve_tracking_uri("sqlite:////x/y.db") == "sqlite:////x/y.db"
+    with pytest.raises(TrackingUnavailable, match="file store"):
+        check_tracking_uri("file:///tmp/mlruns")
+    with pytest.raises(TrackingUnavailable, match="absolute"):
+        check_tracking_uri("sqlite:///rel/mlflow.db")
+
+
+def test_unreachable_server_fails_before_training(synth_root, tmp_path) -> None:
+    uri = f"http://127.0.0.1:{free_port()}"  # nothing listens there
+    out = tmp_path / "run"
+    start = time.time()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "--config",
+            str(ROOT / "configs/smoke.yaml"),
+            f"data.root={synth_root}",
+            f"train.output_dir={out}",
+            "tracking.enabled=true",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": uri},
+    )
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert f"MLflow tracking server {uri} cannot be reached" in proc.stderr
+    assert not (out / "checkpoints").exists() and time.time() - start < 120
+
+
+@pytest.mark.slow
+def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_server) -> None:
+    from mlflow.tracking import MlflowClient
+
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "--config",
+            str(ROOT / "configs/smoke.yaml"),
+            f"data.root={synth_root}",
+            f"train.output_dir={out}",
+            f"data.cache_dir={tmp_path / 'cache'}",
+            "tracking.enabled=true",
+            "tracking.run_name=smoke-test",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": mlflow_server, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    client = MlflowClient(tracking_uri=mlflow_server)
+    exp = client.get_experiment_by_name("pico-smoke")
+    (run,) = client.search_runs([exp.experiment_id], filter_string="attributes.run_name = 'smoke-test'")
+    assert run.info.status == "FINISHED"
+    p = run.data.params
+    assert p["train.lr"] == "0.001" and p["loss.preset"] == "full" and p["model.encoder"] == "resnet18"
+    tags = run.data.tags
+    assert tags["preset"] == "full" and tags["tool"] == "LND" and tags["world_size"] == "1"
+    assert "torch_version" in tags and "git_commit" in tags
+    for term in [*PRESETS["full"], "loss"]:
+        for phase in ("train", "val"):
+            history = client.get_metric_history(run.info.run_id, f"{phase}/{term}")
+            assert [m.step for m in history] == [0, 1], (phase, term)
+    for metric in ("val/trans_error_mm", "val/rot_error_deg", "val/add_10", "test/LND/trans_error_mm"):
+        assert client.get_metric_history(run.info.run_id, metric), metric
+
+    def listing(path: str | None = None) -> set[str]:
+        return {f.path for f in client.list_artifacts(run.info.run_id, path)}
+
+    assert {"config.yaml", "summary.json", "checkpoints", "results", "plots"} <= listing()
+    assert "checkpoints/best.pt" in listing("checkpoints")
+    results = listing("results")
+    assert {"results/results_LND_TEST.md", "results/results_LND_TEST.csv", "results/error_decomposition.png"} <= results
+    local = client.download_artifacts(run.info.run_id, "results/results_LND_TEST.md", str(tmp_path))
+    assert "baseline: mean training pose" in Path(local).read_text()
