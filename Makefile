@@ -16,10 +16,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(BIN)/pico-dist synth --out $(DEMO) --train 40 --test 12 --test-occ 12 --workers 2
+# The main job on built-in synthetic data: data set -> checks -> training -> evaluation -> MLflow.
+demo: $(STAMP) $(DEMO)/.complete
 	$(BIN)/pico-dist check-data $(DEMO)
 	$(BIN)/pico-dist data-summary $(DEMO)
+	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
+	  $(BIN)/accelerate launch --num_processes 1 --num_machines 1 --mixed_precision no --dynamo_backend no \
+	  train.py --config configs/demo.yaml data.root=$(DEMO)
+	@echo "Results: runs/demo/eval/results.md; browse the run: $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db"
+
+$(DEMO)/.complete: $(STAMP)
+	$(BIN)/pico-dist synth --out $(DEMO) --tools LND --train 160 --test 40 --test-occ 40 --workers 2
+	touch $@
 
 test: $(STAMP)
 	$(BIN)/ruff check pico_dist tests benchmarks
@@ -34,6 +42,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/data_pipeline.py
+	$(BIN)/python benchmarks/step_cost.py
+	$(BIN)/python benchmarks/train_throughput.py
 
 clean:
-	rm -rf $(VENV) data/demo benchmarks/results .pytest_cache
+	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache

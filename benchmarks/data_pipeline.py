@@ -10,12 +10,13 @@ Ratios (warm/cold, 2 workers/1 worker) are measured in the same run; absolute nu
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import tempfile
 import time
 from pathlib import Path
+
+from _results import write_result
 
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -24,7 +25,9 @@ from pico_dist.data.synthetic import generate_dataset
 
 def time_generation(out: Path, frames: int, workers: int) -> float:
     start = time.perf_counter()
-    generate_dataset(out, tools=("LND",), counts={"TRAIN": frames, "TEST": 0, "TEST_OCC": 0}, workers=workers, progress=False)
+    generate_dataset(
+        out, tools=("LND",), counts={"TRAIN": frames, "TEST": 0, "TEST_OCC": 0}, workers=workers, progress=False
+    )
     return time.perf_counter() - start
 
 
@@ -61,10 +64,7 @@ def main() -> None:
         "dataset_samples_per_s_warm_cache": 1.0 / warm,
         "dataset_warm_vs_cold_speedup": cold / warm,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

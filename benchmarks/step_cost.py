@@ -4,7 +4,8 @@ For each configuration (a small one: resnet18 at 128 px; the paper's: resnet50 a
 - forward + backward + optimiser step time per preset (median of ``--steps`` after one warm-up step);
 - the decoder-free forward time (the real-time path) against the full forward;
 - the cost of the projection term (``hull``, the paper's, and ``soft``) as a fraction of the ``full`` step;
-- parameter counts and FLOPs of both paths.
+- parameter counts and FLOPs of both paths;
+- the value of every loss term for the untrained network (to check that no term dominates).
 Times are medians of one run on this machine; compare the ratios, not the absolute numbers.
 
     python benchmarks/step_cost.py [--steps 3] [--configs small paper] [--out benchmarks/results/step_cost.json]
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 import torch
+from _results import write_result
 from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
@@ -59,6 +61,11 @@ def bench_config(root: Path, cache: Path, encoder: str, size: int, steps: int, b
         opt.step()
 
     result: dict = {"encoder": encoder, "image_size": size, "batch_size": batch_size, "step_s": {}}
+    # Every term's value for the untrained network (the units are chosen so that none dominates).
+    with torch.no_grad():
+        terms = {**PRESETS["full"], "projection_soft": 1.0}
+        _, init = compute_losses(model(batch["image"]), batch, LossConfig(weights=terms))
+    result["initial_loss_terms"] = {k: v.item() for k, v in init.items()}
     for preset in PRESETS:
         cfg = LossConfig.preset(preset)
         result["step_s"][preset] = median_time(lambda cfg=cfg: step(cfg), steps)
@@ -112,10 +119,7 @@ def main() -> None:
                 root, Path(tmp) / "cache", encoder, size, args.steps, args.batch_size
             )
             print(name, json.dumps(results["configs"][name], indent=2), flush=True)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_result(results, args.out)
 
 
 if __name__ == "__main__":

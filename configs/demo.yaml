@@ -2,7 +2,9 @@
 data:
   root: data/demo
   tool: LND
-  image_size: 128
+  image_size: 96
+  square: true             # configurable improvements (off in paper.yaml): square crops and a z target
+  scale_invariant_z: true  # divided by the crop's resize ratio, so z is learnable from the crop alone
   num_workers: 1
   n_model_points: 512
 model:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import cv2
@@ -10,6 +11,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
+
+ROOT = Path(__file__).resolve().parents[1]
 
 OPENCV_CONFIG = """%YAML:1.0
 ---
@@ -84,3 +87,17 @@ def synth_root(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("synth")
     return generate_dataset(root, tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, progress=False)
+
+
+def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | None = None) -> list[str]:
+    """`train.py --config configs/smoke.yaml` on ``data`` into ``out`` (a pseudo-depth cache beside it)."""
+    return [
+        *(launcher or [sys.executable]),
+        str(ROOT / "train.py"),
+        "--config",
+        str(ROOT / "configs" / "smoke.yaml"),
+        f"data.root={data}",
+        f"train.output_dir={out}",
+        f"data.cache_dir={out.parent / 'cache'}",
+        *overrides,
+    ]

@@ -53,3 +53,12 @@ def test_missing_config_and_model(organisers_root, tmp_path, capsys) -> None:
 def test_not_a_root(tmp_path, capsys) -> None:
     assert main(["check-data", str(tmp_path)]) == 1
     assert "no <TOOL>/<SPLIT>/ folders" in capsys.readouterr().err
+
+
+def test_synthetic_data_passes_check_data(synth_root, tmp_path, capsys) -> None:
+    assert main(["check-data", str(synth_root)]) == 0
+    out = tmp_path / "s"
+    assert main(["synth", "--out", str(out), "--tools", "MBF", "--train", "2", "--test", "1", "--test-occ", "1"]) == 0
+    assert main(["check-data", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "MBF" in text and "TEST_OCC" in text and "no problems found" in text

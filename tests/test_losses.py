@@ -177,6 +177,7 @@ def test_initial_terms_are_balanced(batch) -> None:
     assert all(0.001 < x < 5 for x in v.values()), v
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["full", "full-soft"])
 def test_overfits_a_batch(batch, preset) -> None:
     torch.manual_seed(0)

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 import requests
+from conftest import smoke_command
 
 from pico_dist.losses import PRESETS
 from pico_dist.train.tracking import TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
 
-ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
 
@@ -85,15 +85,7 @@ def test_unreachable_server_fails_before_training(synth_root, tmp_path) -> None:
     out = tmp_path / "run"
     start = time.time()
     proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "train.py"),
-            "--config",
-            str(ROOT / "configs/smoke.yaml"),
-            f"data.root={synth_root}",
-            f"train.output_dir={out}",
-            "tracking.enabled=true",
-        ],
+        smoke_command(synth_root, out, "tracking.enabled=true"),
         capture_output=True,
         text=True,
         timeout=300,
@@ -111,17 +103,7 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
 
     out = tmp_path / "run"
     proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "train.py"),
-            "--config",
-            str(ROOT / "configs/smoke.yaml"),
-            f"data.root={synth_root}",
-            f"train.output_dir={out}",
-            f"data.cache_dir={tmp_path / 'cache'}",
-            "tracking.enabled=true",
-            "tracking.run_name=smoke-test",
-        ],
+        smoke_command(synth_root, out, "tracking.enabled=true", "tracking.run_name=smoke-test"),
         capture_output=True,
         text=True,
         timeout=600,

@@ -14,31 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from accelerate import Accelerator, debug_launcher
+from conftest import ROOT, smoke_command
 from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.losses import LossConfig
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint
-from pico_dist.train.loop import training_step
 
-ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-
-
-def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | None = None) -> list[str]:
-    return [
-        *(launcher or [sys.executable]),
-        str(ROOT / "train.py"),
-        "--config",
-        str(ROOT / "configs" / "smoke.yaml"),
-        f"data.root={data}",
-        f"train.output_dir={out}",
-        f"data.cache_dir={out.parent / 'cache'}",
-        *overrides,
-    ]
 
 
 def run(cmd: list[str], cwd: Path, timeout: int = 600, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -70,7 +54,7 @@ def test_single_process_run_writes_checkpoints_and_evaluation(synth_root, tmp_pa
     assert (ev / "error_decomposition.png").stat().st_size > 0
     md = (ev / "results.md").read_text()
     assert "published (PICO paper, Table 1)" in md and "baseline: mean training pose" in md
-    assert "| this run | pico_dist (this run) |" in md
+    assert "| this run | pico_dist (this run) |" in md and "### Against the baseline" in md
     assert set(s["evaluation"]) == {"LND", "LND_OCC"}
     # The same evaluation from the command line, into another folder.
     from pico_dist.cli import main
@@ -122,36 +106,30 @@ def test_two_real_ranks_on_cpu(synth_root, tmp_path) -> None:
     assert s["epochs_run"] == 2 and (out / "checkpoints" / "best.pt").is_file()
 
 
-def _one_step(batch_path: str, out_path: str, per_rank: int) -> None:
-    """Runs in each launched rank: one training step of a BN-frozen model on this rank's share of the batch."""
-    accelerator = Accelerator(cpu=True)
-    batch = torch.load(batch_path, weights_only=False)
-    r = accelerator.process_index
-    local = {k: v[r * per_rank : (r + 1) * per_rank] for k, v in batch.items()}
-    torch.manual_seed(0)
-    model = PICO("resnet18").eval()  # BatchNorm statistics are per rank without SyncBatchNorm: freeze them
-    opt = torch.optim.SGD(model.parameters(), lr=0.5)
-    model, opt = accelerator.prepare(model, opt)
-    assert accelerator.num_processes * per_rank == 8
-    training_step(model, local, opt, LossConfig.preset("full"), accelerator)
-    if accelerator.is_main_process:
-        torch.save(accelerator.unwrap_model(model).state_dict(), out_path)
-
-
 def test_two_ranks_of_4_equal_one_rank_of_8(synth_root, tmp_path) -> None:
     split = SurgRIPESplit(synth_root, "LND", "TRAIN")
     ds = PICODataset(
-        split,
-        indices=list(range(8)),
-        config=DatasetConfig(crop=CropConfig(image_size=64)),
-        cache_dir=tmp_path / "cache",
+        split, indices=list(range(8)), config=DatasetConfig(crop=CropConfig(image_size=64)), cache_dir=tmp_path / "c"
     )
-    batch = next(iter(DataLoader(ds, batch_size=8)))
     batch_path = tmp_path / "batch.pt"
-    torch.save(batch, batch_path)
-    debug_launcher(_one_step, args=(str(batch_path), str(tmp_path / "one.pt"), 8), num_processes=1)
-    debug_launcher(_one_step, args=(str(batch_path), str(tmp_path / "two.pt"), 4), num_processes=2)
+    torch.save(next(iter(DataLoader(ds, batch_size=8))), batch_path)
+    script = str(ROOT / "tests" / "ddp_one_step.py")
+    launch = [
+        str(BIN / "accelerate"),
+        "launch",
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "--main_process_port",
+        "29537",
+    ]
+    run([*launch, "--num_processes", "1", script, str(batch_path), str(tmp_path / "one.pt")], tmp_path)
+    run([*launch, "--multi_gpu", "--num_processes", "2", script, str(batch_path), str(tmp_path / "two.pt")], tmp_path)
     one, two = torch.load(tmp_path / "one.pt"), torch.load(tmp_path / "two.pt")
+    assert (one.pop("world_size"), two.pop("world_size")) == (1, 2)
     torch.manual_seed(0)
     init = PICO("resnet18").state_dict()
     moved = max((one[k].float() - init[k].float()).abs().max().item() for k in one)

@@ -108,6 +108,18 @@ class EvalReport:
     def summary(self) -> dict[str, Any]:
         return {s.key: {"ours": s.metrics.as_dict(), "baseline": s.baseline.as_dict()} for s in self.splits}
 
+    def against_baseline(self) -> dict[str, dict[str, list[str]]]:
+        """Per split: the metrics on which this model is better / worse than the mean-pose baseline."""
+        lower = ("trans_error_mm", "rot_error_deg", "add_mean_mm", "adds_mean_mm", "xy_error_mm", "z_error_mm")
+        higher = ("add_10", "adds_10", "proj2d_5px", "cmd5")
+        out = {}
+        for s in self.splits:
+            ours, base = s.metrics.as_dict(), s.baseline.as_dict()
+            better = [k for k in lower if ours[k] < base[k]] + [k for k in higher if ours[k] > base[k]]
+            worse = [k for k in lower if ours[k] > base[k]] + [k for k in higher if ours[k] < base[k]]
+            out[s.key] = {"better": better, "worse": worse}
+        return out
+
     def files(self) -> list[Path]:
         paths = [p for s in self.splits for p in (s.table_md, s.table_csv)]
         return paths + [p for p in (self.plot, self.analysis_md, self.out_dir / "results.md") if p is not None]
@@ -163,6 +175,13 @@ def evaluate_model(
             "### Error decomposition (xy and z error against ADD; published: the paper's analysis)\n\n"
             + to_markdown(analysis)
         )
+    verdict = [
+        f"- {key}: better than the mean-pose baseline on {', '.join(v['better']) or 'nothing'}; "
+        f"worse on {', '.join(v['worse']) or 'nothing'}"
+        for key, v in report.against_baseline().items()
+    ]
+    if verdict:
+        sections.append("### Against the baseline\n\n" + "\n".join(verdict))
     report.markdown = "\n\n".join(sections)
     (out_dir / "results.md").write_text(report.markdown + "\n")
     return report

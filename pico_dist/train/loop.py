@@ -399,4 +399,8 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
         )
         tracker.log_artifact(out_dir / "summary.json")
         tracker.log_artifact(out_dir / "history.json")
+        run_id, uri = tracker.run_id, tracker.uri
         tracker.end(status)
+        if run_id is not None:
+            ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite:") else f"open {uri}"
+            print(f"MLflow run {run_id} (experiment {cfg.tracking.experiment}); to browse it: {ui}")
