@@ -136,3 +136,19 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     assert {"results/results_LND_TEST.md", "results/results_LND_TEST.csv", "results/error_decomposition.png"} <= results
     local = client.download_artifacts(run.info.run_id, "results/results_LND_TEST.md", str(tmp_path))
     assert "baseline: mean training pose" in Path(local).read_text()
+
+    # Resuming for one more epoch continues the same MLflow run.
+    proc = subprocess.run(
+        smoke_command(
+            synth_root, out, "tracking.enabled=true", "train.resume=auto", "train.epochs=3", "eval.at_end=false"
+        ),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": mlflow_server, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert len(client.search_runs([exp.experiment_id])) == 1
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "val/loss")] == [0, 1, 2]
+    assert client.get_run(run.info.run_id).data.tags["resumed_at_epoch"] == "2"

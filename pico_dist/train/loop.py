@@ -262,7 +262,7 @@ def train(cfg: JobConfig) -> TrainResult:
 
     stopper = EarlyStopping(cfg.train.patience, cfg.train.monitor_mode, cfg.train.min_delta)
     history: list[dict[str, float]] = []
-    start_epoch = 0
+    start_epoch, run_id = 0, None
     resume = resume_path(cfg)
     if resume is not None:
         ckpt = load_checkpoint(resume)
@@ -275,11 +275,15 @@ def train(cfg: JobConfig) -> TrainResult:
         stopper.load_state_dict(ckpt["early_stopping"])
         history = list(ckpt["history"])
         set_rng_state(ckpt["rng"])
-        start_epoch = ckpt["epoch"] + 1
+        start_epoch, run_id = ckpt["epoch"] + 1, ckpt.get("mlflow_run_id")
         accelerator.print(f"resumed from {resume} at epoch {start_epoch}")
 
-    tracker = Tracker(
-        accelerator.is_main_process and cfg.tracking.enabled, uri, cfg.tracking.experiment, cfg.tracking.run_name
+    tracker = Tracker(  # a resumed run continues its MLflow run
+        accelerator.is_main_process and cfg.tracking.enabled,
+        uri,
+        cfg.tracking.experiment,
+        cfg.tracking.run_name,
+        run_id,
     )
     if accelerator.is_main_process:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -290,7 +294,10 @@ def train(cfg: JobConfig) -> TrainResult:
             accelerator.mixed_precision,
             str(accelerator.distributed_type),
         )
-        tracker.log_params(flatten(cfg.to_dict()))
+        if run_id is None:
+            tracker.log_params(flatten(cfg.to_dict()))
+        else:  # MLflow params are immutable: a resumed run keeps those it started with
+            tracker.set_tags({"resumed_at_epoch": start_epoch})
         tracker.set_tags({"preset": cfg.loss.preset, "tool": cfg.data.tool, "encoder": cfg.model.encoder, **facts})
         tracker.log_artifact(out_dir / "config.yaml")
         accelerator.print(
@@ -298,7 +305,6 @@ def train(cfg: JobConfig) -> TrainResult:
             f"{len(train_ds)} train / {len(val_ds)} val frames, preset {cfg.loss.preset}"
         )
 
-    epoch = start_epoch - 1
     for epoch in range(start_epoch, cfg.train.epochs):
         set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
         sampler.set_epoch(epoch)
@@ -317,6 +323,7 @@ def train(cfg: JobConfig) -> TrainResult:
         state_dict_payload = checkpoint_payload(
             accelerator, model, optimizer, scheduler, cfg, epoch, stopper, history
         )  # get_state_dict gathers on every rank under ZeRO
+        state_dict_payload["mlflow_run_id"] = tracker.run_id
         if accelerator.is_main_process:
             save_checkpoint(ckpt_dir / "last.pt", state_dict_payload)
             if improved:

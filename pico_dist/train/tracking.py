@@ -80,9 +80,17 @@ def system_facts(world_size: int, device: str, mixed_precision: str, distributed
 
 
 class Tracker:
-    """A thin MLflow run: params, per-step metrics, tags, artifacts. ``enabled=False`` makes every call a no-op."""
+    """A thin MLflow run: params, per-step metrics, tags, artifacts. ``enabled=False`` makes every call a no-op.
+    ``run_id`` continues an existing run (a resumed training)."""
 
-    def __init__(self, enabled: bool, uri: str | None = None, experiment: str = "pico", run_name: str | None = None):
+    def __init__(
+        self,
+        enabled: bool,
+        uri: str | None = None,
+        experiment: str = "pico",
+        run_name: str | None = None,
+        run_id: str | None = None,
+    ):
         self.enabled = enabled
         self.run_id: str | None = None
         self.uri = resolve_tracking_uri(uri) if enabled else None
@@ -94,7 +102,10 @@ class Tracker:
         self._mlflow = mlflow
         mlflow.set_tracking_uri(self.uri)
         mlflow.set_experiment(experiment)
-        self.run_id = mlflow.start_run(run_name=run_name).info.run_id
+        if run_id is not None:  # continue a resumed run
+            self.run_id = mlflow.start_run(run_id=run_id).info.run_id
+        else:
+            self.run_id = mlflow.start_run(run_name=run_name).info.run_id
 
     def log_params(self, params: dict[str, Any]) -> None:
         if self.enabled:
