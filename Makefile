@@ -30,15 +30,15 @@ $(DEMO)/.complete: $(STAMP)
 	touch $@
 
 test: $(STAMP)
-	$(BIN)/ruff check pico_dist tests benchmarks
+	$(BIN)/ruff check pico_dist tests benchmarks train.py
 	$(BIN)/pytest
 
 test-fast: $(STAMP)
 	$(BIN)/pytest -m "not slow"
 
 lint: $(STAMP)
-	$(BIN)/ruff check pico_dist tests benchmarks
-	$(BIN)/ruff format --check pico_dist tests benchmarks
+	$(BIN)/ruff check pico_dist tests benchmarks train.py
+	$(BIN)/ruff format --check pico_dist tests benchmarks train.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/data_pipeline.py
