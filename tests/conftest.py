@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from hypothesis import settings
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
+
+# Property tests: random examples while developing, a fixed (derandomised) set in CI so that a run is repeatable.
+settings.register_profile("pico", max_examples=60, deadline=None, derandomize=os.environ.get("CI") == "true")
+settings.load_profile("pico")
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import torch
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -28,8 +28,6 @@ from pico_dist.geometry import (
 )
 
 seeds = st.integers(0, 2**31)
-settings.register_profile("pico", max_examples=60, deadline=None)
-settings.load_profile("pico")
 
 
 def random_rotation(seed: int, n: int = 1) -> torch.Tensor:

@@ -296,7 +296,7 @@ def test_single_frame_functions_without_batch_axis():
 
 # ---------------------------------------------------------------------------------------------------- properties
 
-seeds = st.integers(0, 2**32 - 1)
+seeds = st.integers(0, 2**31)
 vec3 = st.tuples(*[st.floats(-200, 200, allow_nan=False)] * 3).map(np.array)
 
 
