@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -107,3 +108,30 @@ def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | 
         f"data.cache_dir={out.parent / 'cache'}",
         *overrides,
     ]
+
+
+def accelerate_launch(processes: int, port: int) -> list[str]:
+    """`accelerate launch` on this CPU machine with `processes` ranks (gloo DDP when > 1)."""
+    cmd = [
+        str(Path(sys.executable).parent / "accelerate"),
+        "launch",
+        "--num_processes",
+        str(processes),
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        "--main_process_port",
+        str(port),
+    ]
+    return cmd + (["--multi_gpu"] if processes > 1 else [])
+
+
+def run(cmd: list[str], cwd: Path, timeout: int = 600, env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run a command (one intra-op thread per process) and assert it succeeded, showing its output if not."""
+    full_env = {**os.environ, "OMP_NUM_THREADS": "1", **(env or {})}
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=full_env)
+    assert proc.returncode == 0, f"{' '.join(cmd)}\nSTDOUT\n{proc.stdout[-3000:]}\nSTDERR\n{proc.stderr[-5000:]}"
+    return proc

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import requests
-from conftest import smoke_command
+from conftest import run, smoke_command
 
 from pico_dist.losses import PRESETS
 from pico_dist.train.tracking import TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
@@ -102,53 +102,37 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     from mlflow.tracking import MlflowClient
 
     out = tmp_path / "run"
-    proc = subprocess.run(
-        smoke_command(synth_root, out, "tracking.enabled=true", "tracking.run_name=smoke-test"),
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=tmp_path,
-        env={**os.environ, "MLFLOW_TRACKING_URI": mlflow_server, "OMP_NUM_THREADS": "1"},
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    server = {"MLFLOW_TRACKING_URI": mlflow_server}
+    run(smoke_command(synth_root, out, "tracking.enabled=true", "tracking.run_name=smoke-test"), tmp_path, env=server)
     client = MlflowClient(tracking_uri=mlflow_server)
     exp = client.get_experiment_by_name("pico-smoke")
-    (run,) = client.search_runs([exp.experiment_id], filter_string="attributes.run_name = 'smoke-test'")
-    assert run.info.status == "FINISHED"
-    p = run.data.params
+    (mlrun,) = client.search_runs([exp.experiment_id], filter_string="attributes.run_name = 'smoke-test'")
+    assert mlrun.info.status == "FINISHED"
+    p = mlrun.data.params
     assert p["train.lr"] == "0.001" and p["loss.preset"] == "full" and p["model.encoder"] == "resnet18"
-    tags = run.data.tags
+    tags = mlrun.data.tags
     assert tags["preset"] == "full" and tags["tool"] == "LND" and tags["world_size"] == "1"
     assert "torch_version" in tags and "git_commit" in tags
     for term in [*PRESETS["full"], "loss"]:
         for phase in ("train", "val"):
-            history = client.get_metric_history(run.info.run_id, f"{phase}/{term}")
+            history = client.get_metric_history(mlrun.info.run_id, f"{phase}/{term}")
             assert [m.step for m in history] == [0, 1], (phase, term)
     for metric in ("val/trans_error_mm", "val/rot_error_deg", "val/add_10", "test/LND/trans_error_mm"):
-        assert client.get_metric_history(run.info.run_id, metric), metric
+        assert client.get_metric_history(mlrun.info.run_id, metric), metric
 
     def listing(path: str | None = None) -> set[str]:
-        return {f.path for f in client.list_artifacts(run.info.run_id, path)}
+        return {f.path for f in client.list_artifacts(mlrun.info.run_id, path)}
 
     assert {"config.yaml", "summary.json", "checkpoints", "results", "plots"} <= listing()
     assert "checkpoints/best.pt" in listing("checkpoints")
     results = listing("results")
     assert {"results/results_LND_TEST.md", "results/results_LND_TEST.csv", "results/error_decomposition.png"} <= results
-    local = client.download_artifacts(run.info.run_id, "results/results_LND_TEST.md", str(tmp_path))
+    local = client.download_artifacts(mlrun.info.run_id, "results/results_LND_TEST.md", str(tmp_path))
     assert "baseline: mean training pose" in Path(local).read_text()
 
     # Resuming for one more epoch continues the same MLflow run.
-    proc = subprocess.run(
-        smoke_command(
-            synth_root, out, "tracking.enabled=true", "train.resume=auto", "train.epochs=3", "eval.at_end=false"
-        ),
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=tmp_path,
-        env={**os.environ, "MLFLOW_TRACKING_URI": mlflow_server, "OMP_NUM_THREADS": "1"},
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    resume = ("tracking.enabled=true", "train.resume=auto", "train.epochs=3", "eval.at_end=false")
+    run(smoke_command(synth_root, out, *resume), tmp_path, env=server)
     assert len(client.search_runs([exp.experiment_id])) == 1
-    assert [m.step for m in client.get_metric_history(run.info.run_id, "val/loss")] == [0, 1, 2]
-    assert client.get_run(run.info.run_id).data.tags["resumed_at_epoch"] == "2"
+    assert [m.step for m in client.get_metric_history(mlrun.info.run_id, "val/loss")] == [0, 1, 2]
+    assert client.get_run(mlrun.info.run_id).data.tags["resumed_at_epoch"] == "2"

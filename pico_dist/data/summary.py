@@ -39,10 +39,13 @@ def pseudo_depth_error(pseudo_mm: np.ndarray, exact_mm: np.ndarray, exclude_bord
     )
 
 
-def split_pseudo_depth_error(split: SurgRIPESplit, params: PseudoDepthParams = PseudoDepthParams()) -> PseudoDepthError:
-    """Mean over the frames of a split with exact depth (depth/<i>.npy) of `pseudo_depth_error`."""
+def split_pseudo_depth_error(
+    split: SurgRIPESplit, params: PseudoDepthParams = PseudoDepthParams(), max_frames: int | None = None
+) -> PseudoDepthError:
+    """Mean over the (first ``max_frames``) frames of a split with exact depth (depth/<i>.npy) of
+    `pseudo_depth_error`."""
     errors = []
-    for i, f in enumerate(split.frames):
+    for i, f in enumerate(split.frames[:max_frames]):
         if f.depth is None:
             continue
         exact = np.load(f.depth)
@@ -70,9 +73,7 @@ def summarise(root: str | Path, max_frames_for_depth: int = 8) -> str:
         areas = [int(split[i].mask.sum()) for i in range(min(len(split), 16))]
         err_txt, cov_txt = "-", "-"
         if split.frames[0].depth is not None:
-            sub = SurgRIPESplit(root, tool, name)
-            sub.frames = sub.frames[:max_frames_for_depth]
-            e = split_pseudo_depth_error(sub)
+            e = split_pseudo_depth_error(split, max_frames=max_frames_for_depth)
             err_txt, cov_txt = f"{e.mean_abs_mm:.2f} (median {e.median_abs_mm:.2f})", f"{e.coverage:.1%}"
         lines.append(
             f"{tool:<6} {name:<9} {len(split):>6} {f'{z.min():.0f}-{z.max():.0f}':>15} "

@@ -202,12 +202,14 @@ def validate(model, loader, loss_cfg: LossConfig, accelerator: Accelerator, spli
 # ---------------------------------------------------------------- checkpoints
 
 
-def checkpoint_payload(accelerator, model, optimizer, scheduler, cfg, epoch, stopper, history) -> dict[str, Any]:
-    """Everything a resume needs. Under DeepSpeed the optimiser state is sharded: it lives in ``last_state/``
-    (``accelerator.save_state``) and the payload keeps the full model weights only."""
+def checkpoint_payload(
+    accelerator, model_state, optimizer, scheduler, cfg, epoch, stopper, history, run_id
+) -> dict[str, Any]:
+    """Everything a resume needs (main process). Under DeepSpeed the optimiser state is sharded: it lives in
+    ``last_state/`` (``accelerator.save_state``) and the payload keeps the full model weights only."""
     sharded = accelerator.distributed_type == DistributedType.DEEPSPEED
     return {
-        "model": accelerator.get_state_dict(model),
+        "model": model_state,
         "optimizer": None if sharded else optimizer.state_dict(),
         "scheduler": scheduler.state_dict(),
         "epoch": epoch,
@@ -216,6 +218,7 @@ def checkpoint_payload(accelerator, model, optimizer, scheduler, cfg, epoch, sto
         "metric": {"name": cfg.train.monitor, "value": stopper.best, "best_epoch": stopper.best_epoch},
         "early_stopping": stopper.state_dict(),
         "history": history,
+        "mlflow_run_id": run_id,
     }
 
 
@@ -320,14 +323,14 @@ def train(cfg: JobConfig) -> TrainResult:
         accelerator.wait_for_everyone()
         if accelerator.distributed_type == DistributedType.DEEPSPEED:
             accelerator.save_state(str(ckpt_dir / "last_state"))  # collective: every rank writes its shard
-        state_dict_payload = checkpoint_payload(
-            accelerator, model, optimizer, scheduler, cfg, epoch, stopper, history
-        )  # get_state_dict gathers on every rank under ZeRO
-        state_dict_payload["mlflow_run_id"] = tracker.run_id
+        model_state = accelerator.get_state_dict(model)  # collective under ZeRO: every rank takes part
         if accelerator.is_main_process:
-            save_checkpoint(ckpt_dir / "last.pt", state_dict_payload)
+            payload = checkpoint_payload(
+                accelerator, model_state, optimizer, scheduler, cfg, epoch, stopper, history, tracker.run_id
+            )
+            save_checkpoint(ckpt_dir / "last.pt", payload)
             if improved:
-                save_checkpoint(ckpt_dir / "best.pt", state_dict_payload)
+                save_checkpoint(ckpt_dir / "best.pt", payload)
             tracker.log_metrics({k: v for k, v in logs.items() if k != "epoch"}, step=epoch)
             (out_dir / "history.json").write_text(json.dumps(history, indent=1))
             accelerator.print(
