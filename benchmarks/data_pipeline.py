@@ -20,7 +20,7 @@ from _results import write_result
 
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.data.synthetic import generate_dataset
+from pico_dist.synth.generator import generate_dataset
 
 
 def time_generation(out: Path, frames: int, workers: int) -> float:

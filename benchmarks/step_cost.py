@@ -28,7 +28,7 @@ from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.data.synthetic import generate_dataset
+from pico_dist.synth.generator import generate_dataset
 from pico_dist.losses import PRESETS, LossConfig, compute_losses
 from pico_dist.models import PICO, count_flops, count_parameters
 

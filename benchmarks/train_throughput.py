@@ -21,7 +21,7 @@ from pathlib import Path
 
 from _results import write_result
 
-from pico_dist.data.synthetic import generate_dataset
+from pico_dist.synth.generator import generate_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 

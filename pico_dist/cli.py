@@ -11,7 +11,7 @@ from pico_dist.constants import TOOLS
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from pico_dist.data.synthetic import generate_dataset
+    from pico_dist.synth.generator import generate_dataset
 
     counts = {"TRAIN": args.train, "TEST": args.test, "TEST_OCC": args.test_occ}
     out = generate_dataset(args.out, tools=args.tools, counts=counts, seed=args.seed, workers=args.workers)

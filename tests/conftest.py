@@ -90,7 +90,7 @@ def organisers_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def synth_root(tmp_path_factory) -> Path:
     """A small synthetic data set (LND: 16 TRAIN, 4 TEST, 4 TEST_OCC frames) from our generator."""
-    from pico_dist.data.synthetic import generate_dataset
+    from pico_dist.synth.generator import generate_dataset
 
     root = tmp_path_factory.mktemp("synth")
     return generate_dataset(root, tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, progress=False)

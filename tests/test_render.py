@@ -1,4 +1,4 @@
-"""Tests of the CPU rasteriser and shading (pico_dist.data.render)."""
+"""Tests of the CPU rasteriser and shading (pico_dist.synth.render)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from pico_dist.data.render import (
+from pico_dist.synth.render import (
     Light,
     Material,
     Mesh,

@@ -1,4 +1,4 @@
-"""Tests of the synthetic SurgRIPE generator (pico_dist.data.synthetic) and the procedural instruments."""
+"""Tests of the synthetic SurgRIPE generator (pico_dist.synth.generator) and the procedural instruments."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import torch
 import yaml
 
 from pico_dist.constants import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, OFFICIAL_DIAMETER_MM, official_K
-from pico_dist.data.instrument import build_instrument
-from pico_dist.data.render import rasterize
-from pico_dist.data.synthetic import SIZE, PoseRejected, frame_rng, generate_dataset, sample_pose
+from pico_dist.synth.instrument import build_instrument
+from pico_dist.synth.render import rasterize
+from pico_dist.synth.generator import SIZE, PoseRejected, frame_rng, generate_dataset, sample_pose
 from pico_dist.geometry import project, transform_points
 
 TOOLS = ("LND", "MBF")

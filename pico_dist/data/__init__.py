@@ -1,1 +1,1 @@
-"""Data: the SurgRIPE reader and validation, the synthetic generator, pseudo-depth, crops, the Dataset."""
+"""Data: the SurgRIPE reader and validation, pseudo-depth, crops, augmentation, the Dataset (reads data sets)."""

@@ -26,7 +26,7 @@ import numpy as np
 import trimesh
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM
-from pico_dist.data.render import Mesh, concatenate
+from pico_dist.synth.render import Mesh, concatenate
 
 #: Material indices of the instrument parts (the generator's material table follows them).
 MAT_CLEVIS, MAT_JAW, MAT_PIN, MAT_SHAFT, MAT_COLLAR = 0, 1, 2, 3, 4

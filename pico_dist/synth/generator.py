@@ -35,7 +35,7 @@ import yaml
 from tqdm import tqdm
 
 from pico_dist.constants import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, SPLITS, official_K
-from pico_dist.data.instrument import (
+from pico_dist.synth.instrument import (
     MAT_CLEVIS,
     MAT_COLLAR,
     MAT_JAW,
@@ -47,7 +47,7 @@ from pico_dist.data.instrument import (
     build_instrument,
     cylinder_mesh,
 )
-from pico_dist.data.render import (
+from pico_dist.synth.render import (
     Light,
     Material,
     Mesh,
