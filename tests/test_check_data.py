@@ -36,7 +36,7 @@ def test_corruptions_are_named(organisers_root, tmp_path, capsys) -> None:
     assert "mask/6.png: mask is empty" in out
     assert "TEST" in out  # the untouched split is still reported
     problems = out.split("problem(s):")[1].strip().splitlines()
-    assert len(problems) == 5 + 1  # non-rotation gives "not orthonormal" and "det"
+    assert len(problems) == 5  # the scaled R is "not orthonormal"; its det (3.4 > 0) is no reflection
 
 
 def test_missing_config_and_model(organisers_root, tmp_path, capsys) -> None:

@@ -20,6 +20,7 @@ import yaml
 from natsort import natsorted
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM
+from pico_dist.geometry.so3 import ROTATION_ATOL, rotation_problems
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -115,22 +116,18 @@ def check_K(K: np.ndarray, image_size: tuple[int, int] | None = None) -> list[st
     return problems
 
 
-def check_pose(pose: np.ndarray, atol: float = 1e-4) -> list[str]:
-    """Problems with a pose: shape (3,4), finite, R in SO(3) (‖RᵀR−I‖ < atol, det ≈ +1), z > 0."""
+def check_pose(pose: np.ndarray, atol: float = ROTATION_ATOL) -> list[str]:
+    """Problems with a pose: shape (3,4), finite, R in SO(3), z > 0.
+
+    R is checked by `pico_dist.geometry.so3.rotation_problems`: ``max|RᵀR − I| < atol`` and ``det R > 0``.
+    """
     if pose.shape != (3, 4):
         return [f"pose has shape {pose.shape}, expected (3, 4) [R|t]"]
     if not np.all(np.isfinite(pose)):
         return ["pose has non-finite values"]
-    problems = []
-    R, t = pose[:, :3], pose[:, 3]
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    if err >= atol:
-        problems.append(f"R is not orthonormal: max|RᵀR − I| = {err:.3g}")
-    det = np.linalg.det(R)
-    if abs(det - 1.0) >= atol:
-        problems.append(f"det R = {det:.6f}, expected +1")
-    if t[2] <= 0:
-        problems.append(f"translation z = {t[2]:.3f} mm is not in front of the camera")
+    problems = rotation_problems(pose[:, :3], atol)
+    if pose[2, 3] <= 0:
+        problems.append(f"translation z = {pose[2, 3]:.3f} mm is not in front of the camera")
     return problems
 
 

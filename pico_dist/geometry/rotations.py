@@ -6,8 +6,11 @@ All functions are batched over leading dimensions and differentiable.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
+
+from pico_dist.geometry.so3 import ROTATION_ATOL, is_rotation_array
 
 
 def project_to_so3(M: Tensor) -> Tensor:
@@ -59,8 +62,11 @@ def geodesic_angle(R1: Tensor, R2: Tensor, eps: float = 1e-12) -> Tensor:
     return torch.atan2(sin2, trace - 1.0)
 
 
-def is_rotation(R: Tensor, atol: float = 1e-4) -> Tensor:
-    """True where R (...,3,3) is in SO(3): ‖RᵀR − I‖_max < atol and |det R − 1| < atol."""
-    eye = torch.eye(3, dtype=R.dtype, device=R.device)
-    orth = (R.transpose(-1, -2) @ R - eye).abs().amax(dim=(-1, -2)) < atol
-    return orth & ((torch.det(R) - 1.0).abs() < atol)
+def is_rotation(R: Tensor, atol: float = ROTATION_ATOL) -> Tensor:
+    """True where R (...,3,3) is in SO(3): ``max|RᵀR − I| < atol`` and ``det R > 0`` -> (...) bool, on R's device.
+
+    The check itself is `pico_dist.geometry.so3.is_rotation_array` (numpy, float64), shared with the data reader
+    and the metrics; this wrapper moves R to the CPU for it (a test/validation helper, not for the training step).
+    """
+    mask = is_rotation_array(R.detach().to("cpu", torch.float64).numpy(), atol)
+    return torch.from_numpy(np.asarray(mask, dtype=bool)).to(R.device)

@@ -29,6 +29,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import spearmanr
 
+from pico_dist.geometry.so3 import orthonormality_error, rotation_flags
+
 __all__ = [
     "PER_FRAME_KEYS",
     "PoseMetrics",
@@ -53,7 +55,7 @@ ADD_FRACTION = 0.1
 PROJ2D_THRESHOLD_PX = 5.0
 CMD_MAX_MM = 5.0
 CMD_MAX_DEG = 5.0
-ROTATION_TOL = 1e-3
+ROTATION_TOL = 1e-3  # on max|RᵀR − I| of R_gt (pico_dist.geometry.so3)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -298,8 +300,9 @@ def pose_metrics(
     """All official metrics for N frames.
 
     P_pred, P_gt (N,3,4) [R|t] poses, t in mm; model_points (M,3) mm; diameter_mm the model diameter (ADD
-    threshold 0.1·diameter); K (3,3) or (N,3,3) px. R_gt must be a rotation (‖RᵀR − I‖_F <= 1e-3, det > 0);
-    R_pred need only be finite. Raises ValueError naming the problem for any malformed input.
+    threshold 0.1·diameter); K (3,3) or (N,3,3) px. R_gt must be a rotation (`pico_dist.geometry.so3` with
+    atol 1e-3: max|RᵀR − I| < 1e-3, det > 0); R_pred need only be finite. Raises ValueError naming the
+    problem for any malformed input.
     """
     P_pred = _check_pose_batch("P_pred", P_pred)
     P_gt = _check_pose_batch("P_gt", P_gt)
@@ -327,14 +330,14 @@ def pose_metrics(
 
     R_pred, t_pred = P_pred[:, :, :3], P_pred[:, :, 3]
     R_gt, t_gt = P_gt[:, :, :3], P_gt[:, :, 3]
-    orth = np.linalg.norm(np.swapaxes(R_gt, -1, -2) @ R_gt - np.eye(3), axis=(-2, -1))
-    bad = np.flatnonzero(orth > ROTATION_TOL)
+    orthonormal, proper = rotation_flags(R_gt, ROTATION_TOL)
+    bad = np.flatnonzero(~orthonormal)
     if bad.size:
         raise ValueError(
-            f"R_gt is not a rotation (‖RᵀR − I‖ > {ROTATION_TOL}) in frames {bad[:10].tolist()} "
-            f"(max deviation {orth.max():.3g})"
+            f"R_gt is not a rotation (max|RᵀR − I| >= {ROTATION_TOL}) in frames {bad[:10].tolist()} "
+            f"(max deviation {orthonormality_error(R_gt).max():.3g})"
         )
-    refl = np.flatnonzero(np.linalg.det(R_gt) <= 0)
+    refl = np.flatnonzero(~proper)
     if refl.size:
         raise ValueError(f"R_gt is a reflection (det <= 0), not a rotation, in frames {refl[:10].tolist()}")
 
