@@ -9,13 +9,13 @@ the map does not grow into the background.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from pico_dist.io import atomic_write
 
 CACHE_VERSION = 1
 
@@ -121,8 +121,5 @@ class PseudoDepthCache:
             return np.load(path)
         self.misses += 1
         depth = pseudo_depth(model_points, pose, K, image_size, self.params)
-        fd, tmp = tempfile.mkstemp(dir=self.dir, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, depth)
-        os.replace(tmp, path)
+        atomic_write(path, lambda f: np.save(f, depth))
         return depth

@@ -7,14 +7,14 @@ Writes are atomic (temporary file, then rename), so a run killed mid-write never
 
 from __future__ import annotations
 
-import os
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from pico_dist.io import atomic_write
 
 
 def rng_state() -> dict[str, Any]:
@@ -50,22 +50,41 @@ def _as_tuple(x: Any) -> Any:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
-    """Atomically write payload to path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "wb") as f:
-        torch.save(payload, f)
-    os.replace(tmp, path)
-    return path
+    """Atomically write payload to path (`pico_dist.io.atomic_write`)."""
+    return atomic_write(path, lambda f: torch.save(payload, f))
+
+
+class CheckpointError(ValueError):
+    """A file is not a pico_dist checkpoint; the message names the file and says why."""
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Load a checkpoint on the CPU with weights_only=True; a clear error if it is missing or not one of ours."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a folder, not a checkpoint file (e.g. runs/<run>/checkpoints/best.pt)")
     if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        raise FileNotFoundError(f"{path}: checkpoint does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - a foreign file fails in many ways (UnpicklingError, RuntimeError, ...)
+        raise CheckpointError(
+            f"{path}: not a pico_dist checkpoint (torch.load(weights_only=True) failed: {_load_error_summary(e)})"
+        ) from e
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
-        raise ValueError(f"{path}: not a pico_dist checkpoint (expected keys 'model' and 'config')")
+        got = f"a dict with keys {sorted(map(str, ckpt))[:6]}" if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(
+            f"{path}: not a pico_dist checkpoint (expected a dict with keys 'model' and 'config', got {got})"
+        )
     return ckpt
+
+
+def _load_error_summary(e: Exception) -> str:
+    """The gist of a torch.load error in one line: its type and first sentence (the weights-only unpickler's
+    own reason rather than its multi-paragraph preamble)."""
+    text = str(e)
+    if "WeightsUnpickler error:" in text:
+        text = text.split("WeightsUnpickler error:", 1)[1]
+    lines = text.strip().splitlines()
+    first = lines[0].split(". ")[0].strip() if lines else ""
+    return f"{type(e).__name__}: {first}" if first else f"{type(e).__name__} (empty or truncated file?)"
