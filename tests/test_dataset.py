@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from helpers import projected_pixels
 from torch.utils.data import DataLoader
 
 from pico_dist.data.augment import AugmentConfig, roll_about_optical_axis
@@ -97,9 +98,7 @@ def test_roll_augmentation_keeps_targets_consistent(organisers_root) -> None:
     rgb, mask, _, pose = roll_about_optical_axis(s.rgb, s.mask, None, s.pose, s.K, math.radians(25))
     # The rolled pose projects the model onto the rolled mask.
     pts = split.model_points
-    cam = pts @ pose[:, :3].T + pose[:, 3]
-    uv = cam @ s.K.T
-    uv = np.rint(uv[:, :2] / uv[:, 2:]).astype(int)
+    uv = projected_pixels(pts, pose, s.K)
     ok = (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
     assert mask[uv[ok, 1], uv[ok, 0]].mean() > 0.97
     assert np.allclose(pose[:, :3].T @ pose[:, :3], np.eye(3)) and pose[2, 3] == pytest.approx(s.pose[2, 3])

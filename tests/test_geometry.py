@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import torch
+from helpers import random_rotations
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -30,10 +31,6 @@ from pico_dist.geometry import (
 seeds = st.integers(0, 2**31)
 
 
-def random_rotation(seed: int, n: int = 1) -> torch.Tensor:
-    return torch.from_numpy(Rotation.random(n, random_state=seed).as_matrix())
-
-
 @given(seeds, st.floats(0.01, 10.0))
 def test_svd_projection_lands_in_so3(seed: int, scale: float) -> None:
     M = torch.from_numpy(np.random.default_rng(seed).normal(size=(8, 3, 3)) * scale)
@@ -46,7 +43,7 @@ def test_svd_projection_lands_in_so3(seed: int, scale: float) -> None:
 
 @given(seeds)
 def test_svd_projection_fixes_rotations_and_is_nearest(seed: int) -> None:
-    R = random_rotation(seed, 4)
+    R = torch.from_numpy(random_rotations(seed, 4))
     assert torch.allclose(project_to_so3(R), R, atol=1e-9)
     # A small perturbation projects back close to R, closer than any other random rotation.
     noise = torch.from_numpy(np.random.default_rng(seed).normal(scale=1e-3, size=(4, 3, 3)))
@@ -62,7 +59,7 @@ def test_svd_projection_of_reflection_has_det_plus_one() -> None:
 
 @given(seeds)
 def test_geodesic_zero_and_symmetric(seed: int) -> None:
-    R1, R2 = random_rotation(seed, 5), random_rotation(seed + 1, 5)
+    R1, R2 = torch.from_numpy(random_rotations(seed, 5)), torch.from_numpy(random_rotations(seed + 1, 5))
     assert torch.allclose(geodesic_angle(R1, R1), torch.zeros(5, dtype=R1.dtype), atol=1e-6)
     assert torch.allclose(geodesic_angle(R1, R2), geodesic_angle(R2, R1), atol=1e-9)
 
@@ -71,7 +68,7 @@ def test_geodesic_zero_and_symmetric(seed: int) -> None:
 def test_geodesic_known_angle(angle: float, seed: int) -> None:
     axis = np.random.default_rng(seed).normal(size=3)
     axis /= np.linalg.norm(axis)
-    R2 = random_rotation(seed)[0]
+    R2 = torch.from_numpy(random_rotations(seed))[0]
     R1 = torch.from_numpy(Rotation.from_rotvec(axis * angle).as_matrix()) @ R2
     assert abs(geodesic_angle(R1, R2).item() - angle) < 1e-6
 
@@ -85,7 +82,7 @@ def test_geodesic_gradient_finite_at_zero_and_pi() -> None:
 
 @given(seeds)
 def test_6d_round_trip(seed: int) -> None:
-    R = random_rotation(seed, 3)
+    R = torch.from_numpy(random_rotations(seed, 3))
     assert torch.allclose(rotation_6d_to_matrix(matrix_to_rotation_6d(R)), R, atol=1e-9)
 
 
@@ -133,7 +130,7 @@ def test_crop_affine_maps_box_edges_to_crop_edges() -> None:
 @given(seeds, boxes, st.booleans())
 def test_pose_encoding_round_trip(seed: int, box, scale_invariant_z: bool) -> None:
     rng = np.random.default_rng(seed)
-    R = random_rotation(seed, 1)[0]
+    R = torch.from_numpy(random_rotations(seed, 1))[0]
     t = torch.from_numpy(rng.uniform([-60, -40, 50], [60, 40, 200]))
     P = torch.cat([R, t[:, None]], dim=1)
     K = torch.from_numpy(official_K("MBF"))
@@ -158,7 +155,7 @@ def test_pose_encoding_xy_is_origin_in_crop() -> None:
 
 @given(seeds)
 def test_transform_points_batched(seed: int) -> None:
-    R = random_rotation(seed, 2)
+    R = torch.from_numpy(random_rotations(seed, 2))
     t = torch.from_numpy(np.random.default_rng(seed).normal(size=(2, 3)))
     X = torch.from_numpy(np.random.default_rng(seed + 1).normal(size=(2, 7, 3)))
     Y = transform_points(R, t, X)

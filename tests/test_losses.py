@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from helpers import rot_z
 from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
@@ -36,11 +37,6 @@ def gt_output(batch: dict) -> dict:
     }
 
 
-def rot_z(deg: float) -> torch.Tensor:
-    a = math.radians(deg)
-    return torch.tensor([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1.0]])
-
-
 @pytest.mark.parametrize("name", ["seg", "depth", "points", "rotation", "translation_xy", "translation_z"])
 def test_zero_at_ground_truth(batch, name) -> None:
     per_sample = REGISTRY[name](gt_output(batch), batch)
@@ -50,7 +46,7 @@ def test_zero_at_ground_truth(batch, name) -> None:
 
 def test_known_perturbations(batch) -> None:
     out = gt_output(batch)
-    out["R"] = rot_z(90.0) @ batch["R"]
+    out["R"] = torch.from_numpy(rot_z(90.0)).float() @ batch["R"]
     assert terms.loss_rotation(out, batch).mean().item() == pytest.approx(math.pi / 2, abs=1e-4)
     out = gt_output(batch)
     out["z"] = batch["z"] + 10.0  # 10 mm deeper along the same ray
@@ -94,7 +90,8 @@ def test_projection_hull_minimum_and_perturbation(batch) -> None:
 def test_projection_soft_prefers_the_ground_truth_pose(batch) -> None:
     out = gt_output(batch)
     at_gt = terms.loss_projection_soft(out, batch).mean().item()
-    for perturbed in (dict(out, xy=out["xy"] + 0.1), dict(out, R=rot_z(60) @ out["R"]), dict(out, z=out["z"] * 1.4)):
+    turned = torch.from_numpy(rot_z(60)).float() @ out["R"]
+    for perturbed in (dict(out, xy=out["xy"] + 0.1), dict(out, R=turned), dict(out, z=out["z"] * 1.4)):
         assert terms.loss_projection_soft(perturbed, batch).mean().item() > at_gt
 
 
@@ -158,7 +155,7 @@ def test_presets_reproduce_table_2_rows() -> None:
 def test_compute_losses_returns_total_and_terms_and_rejects_nan(batch) -> None:
     cfg = LossConfig(weights={**PRESETS["full"], "seg": 2.0})
     out = gt_output(batch)
-    out["R"] = rot_z(30.0) @ out["R"]
+    out["R"] = torch.from_numpy(rot_z(30.0)).float() @ out["R"]
     total, values = compute_losses(out, batch, cfg)
     assert set(values) == set(PRESETS["full"])
     assert total.item() == pytest.approx(sum(cfg.weights[k] * v.item() for k, v in values.items()), rel=1e-6)

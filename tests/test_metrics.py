@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers import rot_z
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -39,10 +40,6 @@ def pose(R=None, t=(0.0, 0.0, 100.0)) -> np.ndarray:
     return np.concatenate([R, np.asarray(t, dtype=np.float64)[:, None]], axis=1)
 
 
-def rz(deg: float) -> np.ndarray:
-    return Rotation.from_euler("z", deg, degrees=True).as_matrix()
-
-
 def batch(*poses) -> np.ndarray:
     return np.stack(poses)
 
@@ -51,8 +48,8 @@ def batch(*poses) -> np.ndarray:
 
 
 def test_translation_only_offset_5mm():
-    gt = pose(rz(30), (1.0, 2.0, 100.0))
-    pred = pose(rz(30), (1.0, 2.0 + 3.0, 100.0 + 4.0))  # (0,3,4) offset: 5 mm
+    gt = pose(rot_z(30), (1.0, 2.0, 100.0))
+    pred = pose(rot_z(30), (1.0, 2.0 + 3.0, 100.0 + 4.0))  # (0,3,4) offset: 5 mm
     m = pose_metrics(pred[None], gt[None], CUBE, diameter_mm=100.0, K=K)
     assert m.trans_error_mm == pytest.approx(5.0)
     assert m.rot_error_deg == pytest.approx(0.0, abs=1e-6)
@@ -86,7 +83,7 @@ def test_identity_rotation_is_exactly_zero_without_nan():
 
 def test_add_hand_computed_four_points():
     # Rz(90): (10,0,0)->(0,10,0) and (0,10,0)->(-10,0,0) move 10√2 each; origin and (0,0,10) stay.
-    R_p, R_g, t = rz(90), np.eye(3), np.array([0.0, 0.0, 50.0])
+    R_p, R_g, t = rot_z(90), np.eye(3), np.array([0.0, 0.0, 50.0])
     assert add_distance_mm(R_p, t, R_g, t, FOUR) == pytest.approx(10 * math.sqrt(2) * 2 / 4)
     # ADD-S: gt (10,0,0) nearest predicted point is the origin (10 mm); the other three coincide with a pred point.
     assert adds_distance_mm(R_p, t, R_g, t, FOUR) == pytest.approx(10.0 / 4)
@@ -103,7 +100,7 @@ def test_symmetric_model_adds_zero_add_not():
     R_gt = Rotation.from_euler("xyz", [20, -35, 50], degrees=True).as_matrix()
     t = np.array([5.0, -3.0, 120.0])
     gt = pose(R_gt, t)
-    pred = pose(R_gt @ rz(180), t)
+    pred = pose(R_gt @ rot_z(180), t)
     m = pose_metrics(pred[None], gt[None], sym, diameter_mm=15.0, K=K)
     assert m.adds_mean_mm == pytest.approx(0.0, abs=1e-9)
     assert m.add_mean_mm > 1.0
@@ -112,8 +109,8 @@ def test_symmetric_model_adds_zero_add_not():
 
 
 def test_pure_z_offset_decomposition():
-    gt = pose(rz(45), (3.0, -4.0, 100.0))
-    pred = pose(rz(45), (3.0, -4.0, 107.5))
+    gt = pose(rot_z(45), (3.0, -4.0, 100.0))
+    pred = pose(rot_z(45), (3.0, -4.0, 107.5))
     m = pose_metrics(pred[None], gt[None], CUBE, diameter_mm=50.0, K=K)
     assert m.xy_error_mm == 0.0
     assert m.z_error_mm == pytest.approx(7.5)
@@ -349,7 +346,7 @@ def test_batched_matches_per_frame(seed, n):
 
 # ---------------------------------------------------------------------------------------------------- validation
 
-GOOD = batch(pose(), pose(rz(10), (1.0, 2.0, 90.0)))
+GOOD = batch(pose(), pose(rot_z(10), (1.0, 2.0, 90.0)))
 
 
 def _bad_rotation():

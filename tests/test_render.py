@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
+from helpers import iou
 from scipy.spatial.transform import Rotation
 
 from pico_dist.synth.render import (
@@ -36,10 +37,6 @@ def _front_triangle(verts: np.ndarray) -> Mesh:
     if n @ verts.mean(0) > 0:
         f = f[:, ::-1].copy()
     return Mesh(verts, f)
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
 
 
 def test_tilted_triangle_depth_is_analytic_plane_depth() -> None:
@@ -147,7 +144,7 @@ def test_box_silhouette_matches_convex_hull_of_projected_vertices() -> None:
         hull = cv2.convexHull(np.round(uv * 256).astype(np.int32))
         ref = np.zeros((SIZE[1], SIZE[0]), np.uint8)
         cv2.fillPoly(ref, [hull], 1, lineType=cv2.LINE_8, shift=8)
-        assert _iou(buf.mask, ref.astype(bool)) > 0.97
+        assert iou(buf.mask, ref.astype(bool)) > 0.97
 
 
 def test_composite_equals_single_zbuffer() -> None:

@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import box_points
+from helpers import box_points, write_organisers_layout
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM, official_K
 from pico_dist.data.surgripe import DataError, SurgRIPESplit, bbox_diagonal_mm, read_camera_config
@@ -33,8 +33,6 @@ def test_natural_sort_pairs_frames(organisers_root) -> None:
 
 
 def test_diameter_of_unknown_tool_is_bbox_diagonal(tmp_path) -> None:
-    from conftest import write_organisers_layout
-
     write_organisers_layout(tmp_path, tool="XYZ", splits=("TRAIN",), n=2)
     split = SurgRIPESplit(tmp_path, "XYZ", "TRAIN")
     assert split.diameter_mm == pytest.approx(bbox_diagonal_mm(box_points(4000, 0)))

@@ -8,14 +8,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 import yaml
+from helpers import iou, splat_mask
 
 from pico_dist.constants import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, OFFICIAL_DIAMETER_MM, official_K
+from pico_dist.synth.generator import SIZE, PoseRejected, frame_rng, generate_dataset, sample_pose
 from pico_dist.synth.instrument import build_instrument
 from pico_dist.synth.render import rasterize
-from pico_dist.synth.generator import SIZE, PoseRejected, frame_rng, generate_dataset, sample_pose
-from pico_dist.geometry import project, transform_points
 
 TOOLS = ("LND", "MBF")
 COUNTS = {"TRAIN": 6, "TEST": 2, "TEST_OCC": 4}
@@ -30,10 +29,6 @@ def _hashes(root: Path) -> dict[str, str]:
     }
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
-
-
 def _frames(root: Path, tool: str, split: str):
     """Yield (mask bool (H,W), pose (3,4), depth (H,W), joint (N,3), K (3,3)) of every frame of a split."""
     d = root / tool / split
@@ -43,18 +38,6 @@ def _frames(root: Path, tool: str, split: str):
     for i in range(COUNTS[split]):
         mask = cv2.imread(str(d / "mask" / f"{i}.png"), cv2.IMREAD_UNCHANGED) > 0
         yield mask, np.load(d / "pose" / f"{i}.npy"), np.load(d / "depth" / f"{i}.npy"), joint, K
-
-
-def _splat(joint: np.ndarray, pose: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Silhouette (H,W) bool of joint points under pose and K: nearest-pixel splat + 5x5 closing."""
-    X = transform_points(torch.from_numpy(pose[:, :3]), torch.from_numpy(pose[:, 3]), torch.from_numpy(joint))
-    uv = project(X, torch.from_numpy(K)).numpy()
-    px = np.round(uv).astype(np.int64)
-    ok = (px[:, 0] >= 0) & (px[:, 0] < IMAGE_WIDTH_PX) & (px[:, 1] >= 0) & (px[:, 1] < IMAGE_HEIGHT_PX)
-    img = np.zeros((IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX), np.uint8)
-    img[px[ok, 1], px[ok, 0]] = 1
-    img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-    return img.astype(bool)
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +99,7 @@ def test_masks_agree_with_projected_model(dataset: Path) -> None:
     for tool in TOOLS:
         for split in ("TRAIN", "TEST"):
             for mask, pose, _, joint, K in _frames(dataset, tool, split):
-                ious.append(_iou(mask, _splat(joint, pose, K)))
+                ious.append(iou(mask, splat_mask(joint, pose, K, (IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX))))
     print(f"\nmask vs projected joint.npy IoU: min {min(ious):.3f}, mean {np.mean(ious):.3f}")
     assert min(ious) > 0.85
 
@@ -134,7 +117,7 @@ def test_depth_agrees_with_mask_and_pose(dataset: Path) -> None:
                 if split == "TEST_OCC":
                     assert 0.4 <= mask.sum() / alone.sum() <= 0.8
                 else:
-                    ious.append(_iou(mask, alone))
+                    ious.append(iou(mask, alone))
     print(f"\nmask vs depth>0 IoU on unoccluded frames: min {min(ious):.3f}")
     assert min(ious) > 0.95
 

@@ -4,26 +4,16 @@ everything read back through MlflowClient. Never mocked."""
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import requests
-from conftest import run, smoke_command
+from helpers import BIN, free_port, run, smoke_command
 
 from pico_dist.losses import PRESETS
 from pico_dist.train.tracking import TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
-
-BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

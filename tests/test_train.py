@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, accelerate_launch, run, smoke_command
+from helpers import ROOT, accelerate_launch, run, smoke_command
 from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
@@ -74,7 +74,7 @@ def test_single_process_run_writes_checkpoints_and_evaluation(synth_root, tmp_pa
 def test_two_real_ranks_on_cpu(synth_root, tmp_path) -> None:
     """`accelerate launch --multi_gpu --num_processes 2` on a CPU machine runs 2 gloo ranks (Accelerator(cpu=True))."""
     out = tmp_path / "ddp"
-    launcher = accelerate_launch(2, port=29533)
+    launcher = accelerate_launch(2)
     proc = run(smoke_command(synth_root, out, "eval.at_end=false", launcher=launcher), tmp_path)
     s = summary(out)
     assert s["world_size"] == 2, s
@@ -90,8 +90,8 @@ def test_two_ranks_of_4_equal_one_rank_of_8(synth_root, tmp_path) -> None:
     batch_path = tmp_path / "batch.pt"
     torch.save(next(iter(DataLoader(ds, batch_size=8))), batch_path)
     script = str(ROOT / "tests" / "ddp_one_step.py")
-    run([*accelerate_launch(1, port=29537), script, str(batch_path), str(tmp_path / "one.pt")], tmp_path)
-    run([*accelerate_launch(2, port=29537), script, str(batch_path), str(tmp_path / "two.pt")], tmp_path)
+    run([*accelerate_launch(1), script, str(batch_path), str(tmp_path / "one.pt")], tmp_path)
+    run([*accelerate_launch(2), script, str(batch_path), str(tmp_path / "two.pt")], tmp_path)
     one, two = torch.load(tmp_path / "one.pt"), torch.load(tmp_path / "two.pt")
     assert (one.pop("world_size"), two.pop("world_size")) == (1, 2)
     torch.manual_seed(0)
