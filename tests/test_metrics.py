@@ -8,11 +8,12 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import rot_z
+from helpers import random_rotations, rot_z
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from pico_dist.geometry.so3 import orthonormality_error
 from pico_dist.metrics import (
     PER_FRAME_KEYS,
     add_distance_mm,
@@ -28,6 +29,7 @@ from pico_dist.metrics import (
     xy_error_mm,
     z_error_mm,
 )
+from pico_dist.metrics.pose import _adds_distance_mm_reference, _model_tree
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 # Integer-valued model so translation-only offsets give bit-exact distances.
@@ -325,6 +327,54 @@ def test_add_ge_adds_ge_zero(s_pts, s1, s2, t1, t2):
     assert add == pytest.approx(add_distance_mm(R2, t2, R1, t1, pts))
     assert add_distance_mm(R1, t1, R1, t1, pts) == pytest.approx(0.0, abs=1e-9)
     assert adds_distance_mm(R1, t1, R1, t1, pts) == pytest.approx(0.0, abs=1e-9)
+
+
+def _frames(n: int, seed: int, rot_deg: float, trans_mm: float) -> tuple[np.ndarray, ...]:
+    """n ground-truth poses and predictions off by about rot_deg / trans_mm: R_p, t_p, R_g, t_g."""
+    rng = np.random.default_rng(seed)
+    R_g = random_rotations(seed, n)
+    R_p = Rotation.from_rotvec(rng.normal(size=(n, 3)) * np.radians(rot_deg)).as_matrix() @ R_g
+    t_g = rng.uniform(-20, 20, (n, 3)) + [0, 0, 100]
+    return R_p, t_g + rng.normal(0, trans_mm, (n, 3)), R_g, t_g
+
+
+@pytest.mark.parametrize(("rot_deg", "trans_mm"), [(0.0, 0.0), (2.0, 1.0), (30.0, 5.0), (150.0, 25.0)])
+def test_adds_one_model_tree_equals_a_tree_per_frame(rot_deg, trans_mm):
+    pts = np.random.default_rng(7).normal(size=(3000, 3)) * [6.0, 2.5, 2.5]
+    R_p, t_p, R_g, t_g = _frames(12, 11, rot_deg, trans_mm)
+    fast = adds_distance_mm(R_p, t_p, R_g, t_g, pts)
+    ref = _adds_distance_mm_reference(R_p, t_p, R_g, t_g, pts)
+    assert fast.shape == ref.shape == (12,)
+    assert np.allclose(fast, ref, rtol=1e-9, atol=0 if rot_deg else 1e-12)
+    # float32 network rotations (orthonormal to ~1e-7) take the one-tree path and agree as closely
+    R32 = R_p.astype(np.float32).astype(np.float64)
+    assert 0 < orthonormality_error(R32).max() < 1e-6
+    fast32, ref32 = adds_distance_mm(R32, t_p, R_g, t_g, pts), _adds_distance_mm_reference(R32, t_p, R_g, t_g, pts)
+    assert np.allclose(fast32, ref32, rtol=1e-9, atol=0 if rot_deg else 1e-12)
+
+
+def test_adds_of_a_non_rotation_prediction_takes_the_per_frame_tree():
+    pts = np.random.default_rng(8).normal(size=(500, 3)) * 4.0
+    R_p, t_p, R_g, t_g = _frames(4, 12, 20.0, 3.0)
+    R_p[1] *= 1.3  # raw, unprojected output: distances are not kept, so the model-frame query would be wrong
+    R_p[2] = R_p[2] @ np.diag([1.0, 1.0, 1.0 + 1e-3])
+    np.testing.assert_array_equal(
+        adds_distance_mm(R_p, t_p, R_g, t_g, pts)[1:3],
+        _adds_distance_mm_reference(R_p[1:3], t_p[1:3], R_g[1:3], t_g[1:3], pts),
+    )
+
+
+def test_adds_model_tree_is_cached_by_the_points_values():
+    pts = np.random.default_rng(9).normal(size=(200, 3))
+    original = pts.copy()
+    tree, ordered = _model_tree(pts)
+    assert _model_tree(pts.copy())[0] is tree  # same values, another array: the same tree
+    assert sorted(map(tuple, ordered)) == sorted(map(tuple, pts))
+    moved = pts.copy()
+    moved[0] += 1.0
+    assert _model_tree(moved)[0] is not tree
+    pts[0] += 1.0  # a cached tree holds its own copy: mutating the caller's array cannot corrupt it
+    assert np.array_equal(tree.data, original)
 
 
 @settings(max_examples=20, deadline=None)

@@ -20,7 +20,9 @@ All thresholds are strict (``<``): a frame exactly at the threshold fails.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
@@ -134,20 +136,83 @@ def adds_distance_mm(
 ) -> np.ndarray:
     """ADD-S: for each ground-truth-transformed point, the distance to the nearest predicted-transformed point.
 
-    R (N,3,3), t (N,3) mm, pts (M,3) mm -> (N,) mm, the mean over the M points (one KD-tree per frame).
-    Always ``0 <= ADD-S <= ADD``.
+    R (N,3,3), t (N,3) mm, pts (M,3) mm -> (N,) mm, the mean over the M points. Always ``0 <= ADD-S <= ADD``.
+
+    The organisers build a KD-tree of the predicted points for every frame. A rigid map keeps distances, so the
+    same nearest neighbours are found in ONE KD-tree of the model points (model frame, cached per points array)
+    queried with the ground-truth points mapped into the predicted model frame, ``x ↦ R_pᵀ(R_g x + t_g − t_p)``;
+    the distances are then taken in the camera frame, as the organisers compute them. Frames whose R_pred is not
+    orthonormal (``max|RᵀR − I| >= 1e-6``, e.g. a raw network output) take the per-frame tree.
     """
     R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
     R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
     pts = _check_points(pts)
     batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
-    X_pred = np.broadcast_to(_transform(R_pred, t_pred, pts), (*batch, *pts.shape)).reshape(-1, *pts.shape)
-    X_gt = np.broadcast_to(_transform(R_gt, t_gt, pts), (*batch, *pts.shape)).reshape(-1, *pts.shape)
-    out = np.empty(X_pred.shape[0], dtype=np.float64)
-    for i in range(X_pred.shape[0]):
-        dist, _ = cKDTree(X_pred[i]).query(X_gt[i], k=1, workers=-1)
-        out[i] = dist.mean()
+    Rp, tp = np.broadcast_to(R_pred, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_pred, (*batch, 3))
+    Rg, tg = np.broadcast_to(R_gt, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_gt, (*batch, 3))
+    tp, tg = tp.reshape(-1, 3), tg.reshape(-1, 3)
+    with np.errstate(invalid="ignore"):
+        rigid = orthonormality_error(Rp) < _RIGID_ATOL
+    out = np.empty(len(Rp), dtype=np.float64)
+    if rigid.any():
+        tree, model = _model_tree(pts)
+        for i in np.flatnonzero(rigid):
+            X_gt = model @ Rg[i].T + tg[i]  # ground truth in the camera frame (model points in the tree's order)
+            _, nearest = tree.query((X_gt - tp[i]) @ Rp[i], k=1, workers=-1)  # row-vector form of R_pᵀ(X − t_p)
+            out[i] = np.linalg.norm(tree.data[nearest] @ Rp[i].T + tp[i] - X_gt, axis=-1).mean()
+    for i in np.flatnonzero(~rigid):
+        out[i] = _adds_one_frame_reference(Rp[i], tp[i], Rg[i], tg[i], pts)
     return out.reshape(batch)
+
+
+#: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (float32 outputs: ~1e-7).
+_RIGID_ATOL = 1e-6
+_TREE_CACHE: OrderedDict[tuple[tuple[int, ...], bytes], tuple[cKDTree, np.ndarray]] = OrderedDict()
+_TREE_CACHE_SIZE = 4
+
+
+def _model_tree(pts: np.ndarray) -> tuple[cKDTree, np.ndarray]:
+    """(KD-tree of pts (M,3), pts in the tree's leaf order) for the model-frame ADD-S, cached by the points' bytes.
+
+    The query points are taken in the tree's order, so that consecutive queries visit the same leaves (cache
+    friendly). ``balanced_tree=False`` (sliding midpoint) builds a tree that answers far queries about twice as
+    fast as the median split does.
+    """
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    key = (pts.shape, hashlib.blake2b(pts.tobytes(), digest_size=16).digest())
+    hit = _TREE_CACHE.get(key)
+    if hit is None:
+        tree = cKDTree(pts.copy(), leafsize=32, balanced_tree=False)
+        hit = (tree, np.ascontiguousarray(tree.data[tree.indices]))
+        _TREE_CACHE[key] = hit
+        while len(_TREE_CACHE) > _TREE_CACHE_SIZE:
+            _TREE_CACHE.popitem(last=False)
+    else:
+        _TREE_CACHE.move_to_end(key)
+    return hit
+
+
+def _adds_one_frame_reference(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> float:
+    """ADD-S of one frame the organisers' way: a KD-tree of the predicted points, queried with the ground truth."""
+    dist, _ = cKDTree(_transform(R_pred, t_pred, pts)).query(_transform(R_gt, t_gt, pts), k=1, workers=-1)
+    return float(dist.mean())
+
+
+def _adds_distance_mm_reference(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """`adds_distance_mm` with one KD-tree per frame (the organisers' way): the reference its tests compare with."""
+    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
+    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
+    pts = _check_points(pts)
+    batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
+    Rp, tp = np.broadcast_to(R_pred, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_pred, (*batch, 3))
+    Rg, tg = np.broadcast_to(R_gt, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_gt, (*batch, 3))
+    tp, tg = tp.reshape(-1, 3), tg.reshape(-1, 3)
+    out = [_adds_one_frame_reference(Rp[i], tp[i], Rg[i], tg[i], pts) for i in range(len(Rp))]
+    return np.asarray(out, dtype=np.float64).reshape(batch)
 
 
 def _project(X_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
