@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from pico_dist.train.config import ConfigError, config_from_dict, flatten, load_config, save_config
 
@@ -20,8 +21,14 @@ def test_paper_config_holds_the_papers_settings() -> None:
 
 
 @pytest.mark.parametrize("name", ["paper", "demo", "smoke"])
-def test_shipped_configs_load(name: str) -> None:
-    load_config(CONFIGS / f"{name}.yaml")
+def test_shipped_configs_load_with_every_value_the_file_sets(name: str) -> None:
+    path = CONFIGS / f"{name}.yaml"
+    cfg = load_config(path)
+    loaded = flatten(cfg.to_dict())
+    in_file = flatten(yaml.safe_load(path.read_text()))
+    assert in_file, path
+    assert {k: loaded.get(k, "<missing>") for k in in_file} == in_file  # nothing dropped or coerced
+    assert cfg.train.output_dir == f"runs/{name}"
 
 
 def test_overrides_and_round_trip(tmp_path) -> None:
