@@ -29,7 +29,7 @@ def test_corruptions_are_named(organisers_root, tmp_path, capsys) -> None:
     cv2.imwrite(str(d / "mask" / "6.png"), np.zeros((540, 960), np.uint8))  # empty mask
     assert main(["check-data", str(root)]) == 1
     out = capsys.readouterr().out
-    assert "frame 1: pose file is missing" in out
+    assert f"{d / 'pose' / '1.npy'}: pose file is missing" in out  # the path the missing file would have
     assert "pose/2.npy: pose has shape (3, 3), expected (3, 4)" in out
     assert "pose/3.npy: R is not orthonormal" in out
     assert "image/4.png: image cannot be decoded" in out
@@ -50,9 +50,32 @@ def test_missing_config_and_model(organisers_root, tmp_path, capsys) -> None:
     assert "TEST/joint.npy: 3D model (joint.npy) is missing" in out
 
 
+def test_missing_image_and_mask_are_named_with_the_splits_suffix(organisers_root, tmp_path, capsys) -> None:
+    root = tmp_path / "jpg"
+    shutil.copytree(organisers_root, root)
+    d = root / "LND" / "TRAIN"
+    for png in (d / "image").glob("*.png"):  # this split ships JPEG images, PNG masks
+        cv2.imwrite(str(png.with_suffix(".jpg")), cv2.imread(str(png)))
+        png.unlink()
+    (d / "image" / "5.jpg").unlink()
+    (d / "mask" / "7.png").unlink()
+    assert main(["check-data", str(root)]) == 1
+    out = capsys.readouterr().out
+    assert f"{d / 'image' / '5.jpg'}: image file is missing" in out
+    assert f"{d / 'mask' / '7.png'}: mask file is missing" in out
+
+
 def test_not_a_root(tmp_path, capsys) -> None:
     assert main(["check-data", str(tmp_path)]) == 1
     assert "no <TOOL>/<SPLIT>/ folders" in capsys.readouterr().err
+
+
+def test_a_file_is_not_a_root(tmp_path, capsys) -> None:
+    f = tmp_path / "data.zip"
+    f.write_bytes(b"PK")
+    assert main(["check-data", str(f)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {f}: is a file, not a data folder (expected <root>/<TOOL>/<SPLIT>/image/0.png ...)"]
 
 
 def test_synthetic_data_passes_check_data(synth_root, tmp_path, capsys) -> None:

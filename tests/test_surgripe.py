@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 
+import cv2
 import numpy as np
 import pytest
-from helpers import box_points, write_organisers_layout
+from helpers import OPENCV_CONFIG, box_points, write_organisers_layout
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM, official_K
 from pico_dist.data.surgripe import DataError, SurgRIPESplit, bbox_diagonal_mm, read_camera_config
@@ -60,6 +62,59 @@ def test_bad_pose_names_the_file(organisers_root, tmp_path) -> None:
 def test_missing_pose_is_an_error(organisers_root, tmp_path) -> None:
     root = tmp_path / "copy"
     shutil.copytree(organisers_root, root)
-    (root / "LND" / "TRAIN" / "pose" / "7.npy").unlink()
-    with pytest.raises(DataError, match=r"frame '7' has no pose"):
+    missing = root / "LND" / "TRAIN" / "pose" / "7.npy"
+    missing.unlink()
+    with pytest.raises(DataError, match=re.escape(f"{missing}: pose file is missing")):
         SurgRIPESplit(root, "LND", "TRAIN")
+
+
+def test_missing_root_and_split_are_named(organisers_root, tmp_path) -> None:
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path / 'nope'}: data folder does not exist")):
+        SurgRIPESplit(tmp_path / "nope", "LND", "TRAIN")
+    with pytest.raises(DataError, match=r"LND/VAL: split folder does not exist \(found: TEST, TRAIN\)"):
+        SurgRIPESplit(organisers_root, "LND", "VAL")
+
+
+def test_opencv_config_written_by_opencv(tmp_path) -> None:
+    """A config.yaml as cv2.FileStorage writes it (%YAML header, !!opencv-matrix) is read by cv2.FileStorage."""
+    K = official_K("MBF")
+    path = tmp_path / "config.yaml"
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.startWriteStruct("cam", cv2.FileNode_MAP)
+    fs.write("camera_matrix", K)
+    fs.write("dist_coeff", np.array([[0.1, -0.2, 0.0, 0.0, 0.05]]))
+    fs.endWriteStruct()
+    fs.release()
+    assert path.read_text().startswith("%YAML")
+    K_read, dist, model = read_camera_config(path)
+    np.testing.assert_array_equal(K_read, K)
+    np.testing.assert_array_equal(dist, [0.1, -0.2, 0.0, 0.0, 0.05])
+    assert model == "joint.npy"
+
+
+def test_organisers_opencv_config_with_3d_model_key(tmp_path) -> None:
+    """conftest's OpenCV-style file has `dataset.3d_model` (a key OpenCV's own parser rejects) and a null
+    dist_coeff: still read, through PyYAML with the !!opencv-matrix tag."""
+    K = official_K("LND")
+    path = tmp_path / "config.yaml"
+    path.write_text(OPENCV_CONFIG.format(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2]).replace("joint", "model"))
+    K_read, dist, model = read_camera_config(path)
+    np.testing.assert_allclose(K_read, K)
+    assert dist is None and model == "model.npy"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("cam: [unclosed\n", "not valid YAML"),
+        ("%YAML:1.0\n---\ncam: [unclosed\n", r"not valid YAML \(cv2.FileStorage: .*; PyYAML: .*\)"),
+        ("%YAML:1.0\n---\ncam:\n   dist_coeff: null\n", "missing key cam.camera_matrix.data"),
+        ("cam:\n  camera_matrix:\n    data: [1, 2, 3]\n", "has 3 values, expected 9"),
+        ("%YAML:1.0\n---\ncam:\n   camera_matrix:\n      data: [1, 2, 3]\n", "has 3 values, expected 9"),
+    ],
+)
+def test_invalid_config_names_the_file(tmp_path, text: str, message: str) -> None:
+    path = tmp_path / "config.yaml"
+    path.write_text(text)
+    with pytest.raises(DataError, match=re.escape(str(path)) + ": .*" + message):
+        read_camera_config(path)

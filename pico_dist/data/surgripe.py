@@ -4,12 +4,13 @@
 <root>/<TOOL>/<SPLIT>/image/<i>.png  mask/<i>.png  pose/<i>.npy  config.yaml  joint.npy  [depth/<i>.npy]
 ```
 Images, masks and poses pair by natural sort of their listings. Poses are (3,4) [R|t], t in mm,
-``x_cam = R x_model + t``. K is ``cam.camera_matrix.data`` (row-major) of config.yaml.
+``x_cam = R x_model + t``. K is ``cam.camera_matrix.data`` (row-major) of config.yaml: plain YAML, or
+OpenCV ``%YAML:1.0`` with ``!!opencv-matrix`` nodes (read by ``cv2.FileStorage``).
 """
 
 from __future__ import annotations
 
-import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -59,6 +60,10 @@ def _stems(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
     return {p.stem: p for p in natsorted(files, key=lambda p: p.name)}
 
 
+FRAME_KINDS = ("image", "mask", "pose")
+_DEFAULT_SUFFIX = {"image": ".png", "mask": ".png", "pose": ".npy"}
+
+
 def list_frames(split_dir: Path) -> list[FrameFiles]:
     """All frame names found under image/, mask/ or pose/, natural-sorted, with their files (None if absent)."""
     images = _stems(split_dir / "image", IMAGE_SUFFIXES)
@@ -69,26 +74,142 @@ def list_frames(split_dir: Path) -> list[FrameFiles]:
     return [FrameFiles(n, images.get(n), masks.get(n), poses.get(n), depths.get(n)) for n in names]
 
 
-def _opencv_yaml_to_plain(text: str) -> str:
-    """Accept OpenCV FileStorage YAML too: drop the ``%YAML:1.0`` header and ``!!opencv-matrix`` tags."""
-    text = re.sub(r"^%YAML[: ]1\.0\s*\n", "", text)
-    text = re.sub(r"^---\s*\n", "", text, count=1) if text.startswith("---") else text
-    return text.replace("!!opencv-matrix", "")
+def frame_suffixes(frames: Sequence[FrameFiles]) -> dict[str, str]:
+    """The file suffix of each of image/, mask/, pose/ in a split: pose ``.npy``; image and mask the most common
+    suffix among their files, else the other image folder's, else ``.png``."""
+    found: dict[str, str] = {}
+    for kind in ("image", "mask"):
+        suffixes = [p.suffix for p in (getattr(f, kind) for f in frames) if p is not None]
+        if suffixes:
+            found[kind] = max(sorted(set(suffixes)), key=suffixes.count)
+    image = found.get("image", found.get("mask", _DEFAULT_SUFFIX["image"]))
+    mask = found.get("mask", found.get("image", _DEFAULT_SUFFIX["mask"]))
+    return {"image": image, "mask": mask, "pose": _DEFAULT_SUFFIX["pose"]}
+
+
+def missing_files(split_dir: Path, frame: FrameFiles, suffixes: dict[str, str]) -> list[tuple[str, Path]]:
+    """(kind, path it would have) for each of the frame's image/mask/pose files that is absent."""
+    return [
+        (kind, split_dir / kind / f"{frame.name}{suffixes[kind]}")
+        for kind in FRAME_KINDS
+        if getattr(frame, kind) is None
+    ]
+
+
+class _OpenCVYAMLLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that reads an ``!!opencv-matrix`` node as the mapping it is (rows, cols, dt, data)."""
+
+
+_OpenCVYAMLLoader.add_constructor(
+    "tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node, deep=True)
+)
+
+
+def _numbers(node: cv2.FileNode) -> list[float] | None:
+    """The numbers of a FileStorage sequence node, or None when it is not a sequence of numbers."""
+    if not node.isSeq():
+        return None
+    items = [node.at(i) for i in range(node.size())]
+    if not all(item.isReal() or item.isInt() for item in items):
+        return None
+    return [item.real() for item in items]
+
+
+def _matrix_values(node: cv2.FileNode) -> list[float] | None:
+    """Values of an ``!!opencv-matrix`` node (``.mat()``), a ``{data: [...]}`` map or a sequence; None if absent."""
+    if node.isNone():
+        return None
+    if node.isMap() and not node.getNode("dt").isNone():
+        mat = node.mat()
+        return None if mat is None else mat.reshape(-1).astype(np.float64).tolist()
+    if node.isMap():
+        return _numbers(node.getNode("data"))
+    return _numbers(node)
+
+
+def _read_opencv_storage(path: Path) -> dict:
+    """An OpenCV ``%YAML`` file through ``cv2.FileStorage`` -> the same nested dict that yaml.safe_load gives.
+
+    Raises ``cv2.error`` (or SystemError wrapping it) when OpenCV's parser rejects the file.
+    """
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        if not fs.isOpened():
+            raise cv2.error(f"cv2.FileStorage cannot open {path}")
+        cam, dataset = fs.getNode("cam"), fs.getNode("dataset")
+        cfg: dict = {}
+        if cam.isMap():
+            K = _matrix_values(cam.getNode("camera_matrix"))
+            cfg["cam"] = {"camera_matrix": None if K is None else {"data": K}}
+            cfg["cam"]["dist_coeff"] = _matrix_values(cam.getNode("dist_coeff"))
+        if dataset.isMap() and dataset.getNode("3d_model").isString():
+            cfg["dataset"] = {"3d_model": dataset.getNode("3d_model").string()}
+        return cfg
+    finally:
+        fs.release()
+
+
+def _load_config_mapping(path: Path) -> dict:
+    """config.yaml -> nested dict. Plain YAML: yaml.safe_load. ``%YAML`` (OpenCV): cv2.FileStorage; a file OpenCV's
+    parser rejects (e.g. a key starting with a digit, such as ``3d_model``) is read by PyYAML without its OpenCV
+    directive line, ``!!opencv-matrix`` nodes as mappings."""
+    text = path.read_text()
+    if not text.startswith("%YAML"):
+        try:
+            return yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise DataError(f"{path}: not valid YAML ({_yaml_error_summary(e)})") from e
+    try:
+        return _read_opencv_storage(path)
+    except (cv2.error, SystemError) as cv_error:
+        body = text.partition("\n")[2]  # OpenCV's "%YAML:1.0" is not a directive PyYAML accepts
+        try:
+            return yaml.load(body, Loader=_OpenCVYAMLLoader)  # a SafeLoader subclass: safe
+        except yaml.YAMLError as e:
+            opencv = _opencv_error_summary(cv_error, path)
+            raise DataError(
+                f"{path}: not valid YAML (cv2.FileStorage: {opencv}; PyYAML: {_yaml_error_summary(e, 1)})"
+            ) from e
+
+
+def _yaml_error_summary(e: yaml.YAMLError, line_offset: int = 0) -> str:
+    """One line: PyYAML's problem and where (1-based line and column of the file)."""
+    mark = getattr(e, "problem_mark", None)
+    if isinstance(e, yaml.MarkedYAMLError) and e.problem and mark is not None:
+        return f"{e.problem} at line {mark.line + 1 + line_offset}, column {mark.column + 1}"
+    return _first_line(e)
+
+
+def _opencv_error_summary(e: BaseException, path: Path) -> str:
+    """One line from OpenCV's parser error (it is raised as SystemError wrapping cv2.error; the parse location,
+    ``<path>(<line>): <problem>``, is in the error's ``func``)."""
+    cause = e if isinstance(e, cv2.error) else e.__cause__
+    if isinstance(cause, cv2.error) and getattr(cause, "func", ""):
+        where, _, problem = str(cause.func).partition("): ")
+        line = where.removeprefix(f"{path}(")
+        return f"{problem} at line {line}" if problem and line.isdigit() else str(cause.func)
+    return _first_line(cause or e)
+
+
+def _first_line(e: BaseException) -> str:
+    """The first non-empty line of an exception's message, or its type name."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    return lines[0] if lines else type(e).__name__
 
 
 def read_camera_config(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
     """config.yaml -> (K (3,3) px, distortion coefficients or None, 3D model file name)."""
     if not path.is_file():
         raise DataError(f"{path}: config.yaml is missing")
-    try:
-        cfg = yaml.safe_load(_opencv_yaml_to_plain(path.read_text()))
-    except yaml.YAMLError as e:
-        raise DataError(f"{path}: not valid YAML ({e})") from e
+    cfg = _load_config_mapping(path)
     try:
         data = cfg["cam"]["camera_matrix"]["data"]
     except (KeyError, TypeError) as e:
         raise DataError(f"{path}: missing key cam.camera_matrix.data") from e
-    K = np.asarray(data, dtype=np.float64)
+    try:
+        K = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise DataError(f"{path}: cam.camera_matrix.data must be 9 numbers, got {data!r}") from e
     if K.size != 9:
         raise DataError(f"{path}: cam.camera_matrix.data has {K.size} values, expected 9 (row-major 3x3)")
     K = K.reshape(3, 3)
@@ -183,15 +304,20 @@ class SurgRIPESplit:
         self.root = Path(root)
         self.tool, self.split = tool, split
         self.dir = self.root / tool / split
+        if not self.root.is_dir():
+            what = "is a file, not a data folder" if self.root.exists() else "data folder does not exist"
+            raise DataError(f"{self.root}: {what} (expected <root>/{tool}/{split}/image/0.png ...)")
         if not self.dir.is_dir():
-            raise DataError(f"{self.dir}: split folder does not exist")
+            found = sorted(p.name for p in self.dir.parent.iterdir() if p.is_dir()) if self.dir.parent.is_dir() else []
+            raise DataError(f"{self.dir}: split folder does not exist (found: {', '.join(found) or 'nothing'})")
         self.K, self.dist_coeff, self.model_file = read_camera_config(self.dir / "config.yaml")
         self.load_depth = load_depth
         self.frames = list_frames(self.dir)
+        suffixes = frame_suffixes(self.frames)
         for f in self.frames:
-            missing = [k for k in ("image", "mask", "pose") if getattr(f, k) is None]
+            missing = missing_files(self.dir, f, suffixes)
             if missing:
-                raise DataError(f"{self.dir}: frame {f.name!r} has no {', '.join(missing)} file")
+                raise DataError("; ".join(f"{path}: {kind} file is missing" for kind, path in missing))
         if not self.frames:
             raise DataError(f"{self.dir}: no frames found under image/")
 

@@ -16,9 +16,12 @@ from tqdm import tqdm
 
 from pico_dist.data.surgripe import (
     DataError,
+    FrameFiles,
     check_K,
     check_pose,
+    frame_suffixes,
     list_frames,
+    missing_files,
     read_camera_config,
     read_model_points,
 )
@@ -46,11 +49,12 @@ def find_splits(root: Path) -> list[tuple[str, str]]:
     return found
 
 
-def _check_frame(files, image_size: tuple[int, int] | None, problems: list[str]) -> tuple[int, int] | None:
-    """Check one frame's image, mask and pose; append problems; return the image size (W, H) if readable."""
-    for kind in ("image", "mask", "pose"):
-        if getattr(files, kind) is None:
-            problems.append(f"frame {files.name}: {kind} file is missing")
+def _check_frame(
+    files: FrameFiles, missing: list[tuple[str, Path]], image_size: tuple[int, int] | None, problems: list[str]
+) -> tuple[int, int] | None:
+    """Check one frame's image, mask and pose (``missing``: the absent ones, with the path each would have);
+    append problems; return the image size (W, H) if readable."""
+    problems.extend(f"{path}: {kind} file is missing" for kind, path in missing)
     size = None
     if files.image is not None:
         img = cv2.imread(str(files.image), cv2.IMREAD_COLOR)
@@ -97,8 +101,9 @@ def check_split(split_dir: Path, tool: str, split: str, progress: bool = False) 
     report.frames = len(frames)
     if not frames:
         report.problems.append(f"{split_dir}: no frames found (image/, mask/, pose/ are empty or missing)")
+    suffixes = frame_suffixes(frames)
     for f in tqdm(frames, desc=f"{tool}/{split}", disable=not progress, leave=False):
-        size = _check_frame(f, report.image_size, report.problems)
+        size = _check_frame(f, missing_files(split_dir, f, suffixes), report.image_size, report.problems)
         if report.image_size is None and size is not None:
             report.image_size = size
     if K is not None:
@@ -106,11 +111,19 @@ def check_split(split_dir: Path, tool: str, split: str, progress: bool = False) 
     return report
 
 
-def check_dataset(root: str | Path, progress: bool = False) -> list[SplitReport]:
-    """Validate every tool/split under root; raises DataError if root holds none."""
+def require_root(root: str | Path) -> Path:
+    """root as a Path; raises DataError unless it is an existing folder."""
     root = Path(root)
+    if root.is_file():
+        raise DataError(f"{root}: is a file, not a data folder (expected <root>/<TOOL>/<SPLIT>/image/0.png ...)")
     if not root.is_dir():
-        raise DataError(f"{root}: data root does not exist")
+        raise DataError(f"{root}: data folder does not exist")
+    return root
+
+
+def check_dataset(root: str | Path, progress: bool = False) -> list[SplitReport]:
+    """Validate every tool/split under root; raises DataError if root is no folder or holds no split."""
+    root = require_root(root)
     splits = find_splits(root)
     if not splits:
         raise DataError(f"{root}: no <TOOL>/<SPLIT>/ folders found (expected e.g. LND/TRAIN/image/0.png)")
