@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import re
+import urllib.error
+
 import pytest
 import torch
+import torchvision
 
 from pico_dist.geometry import is_rotation
 from pico_dist.models import PICO, count_flops, count_parameters
-from pico_dist.models.encoder import imagenet_weights_path
+from pico_dist.models.encoder import WeightsUnavailable, imagenet_weights_path
 
 
 @pytest.mark.parametrize("encoder", ["resnet18", "resnet34", "resnet50"])
@@ -57,13 +61,53 @@ def test_encoder_weights_from_a_state_dict(tmp_path) -> None:
         assert torch.equal(a, b), k
 
 
-def test_imagenet_weights_absent_is_a_clear_error(tmp_path, monkeypatch) -> None:
-    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
-    assert not imagenet_weights_path("resnet50").exists()
-    with pytest.raises(FileNotFoundError, match="not in the local torch hub cache.*nothing is downloaded"):
+def _offline(monkeypatch, tmp_path) -> list[str]:
+    """An empty torch hub cache and a downloader that fails as it does without a network; returns the URLs tried."""
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    tried: list[str] = []
+
+    def no_network(url: str, *args, **kwargs) -> None:
+        tried.append(url)
+        raise urllib.error.URLError("[Errno -3] Temporary failure in name resolution")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", no_network)
+    return tried
+
+
+def test_imagenet_weights_offline_is_one_clear_line(tmp_path, monkeypatch) -> None:
+    tried = _offline(monkeypatch, tmp_path)
+    path = imagenet_weights_path("resnet50")
+    assert not path.exists() and str(path).startswith(str(tmp_path))
+    with pytest.raises(WeightsUnavailable) as info:
         PICO("resnet50", encoder_weights="imagenet")
-    with pytest.raises(FileNotFoundError, match="does not exist"):
+    url = torchvision.models.ResNet50_Weights.IMAGENET1K_V1.url
+    assert tried == [url]  # torchvision's weights API tried to download into the hub cache
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{path}: ")
+    assert "no network" in message and f"copy {url} to {path}" in message
+    assert not path.exists()
+
+
+def test_imagenet_weights_in_the_cache_are_used_without_download(tmp_path, monkeypatch) -> None:
+    tried = _offline(monkeypatch, tmp_path)
+    torch.manual_seed(3)
+    state = torchvision.models.resnet18(weights=None).state_dict()
+    path = imagenet_weights_path("resnet18")
+    path.parent.mkdir(parents=True)
+    torch.save(state, path)
+    enc = PICO("resnet18", encoder_weights="imagenet").encoder
+    assert tried == []
+    assert torch.equal(enc.stem[0].weight, state["conv1.weight"])
+    assert torch.equal(enc.layer4[1].bn2.running_var, state["layer4.1.bn2.running_var"])
+
+
+def test_bad_encoder_weights_files_name_the_file(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match=re.escape(f"{tmp_path / 'nope.pt'}: encoder_weights file does not")):
         PICO("resnet18", encoder_weights=tmp_path / "nope.pt")
+    text = tmp_path / "weights.txt"
+    text.write_text("not weights")
+    with pytest.raises(ValueError, match=re.escape(f"{text}: encoder_weights is not a torch state dict")):
+        PICO("resnet18", encoder_weights=text)
 
 
 def test_decoder_free_path_is_cheaper() -> None:

@@ -1,7 +1,10 @@
-"""ResNet encoders from torchvision, with weights from nowhere but local disk.
+"""ResNet encoders from torchvision; weights: none, ImageNet (torchvision's weights API) or a local state dict.
 
-``encoder_weights``: None (random init), "imagenet" (torchvision's file in the local torch hub cache; a clear
-error when absent — nothing is ever downloaded), or a path to a state dict (of the ResNet, or of the encoder).
+``encoder_weights``: None / "none" (random init); "imagenet": ``torchvision.models.<Net>_Weights.IMAGENET1K_V1``
+through torchvision's weights API, which reads the file from the torch hub cache
+(``$TORCH_HOME/hub/checkpoints/``, by default ``~/.cache/torch/hub/checkpoints/``) and downloads it there when it is
+absent; without a network that is one clear error naming the file to copy there and its URL; or a path to a state
+dict (of the ResNet, or of the encoder).
 """
 
 from __future__ import annotations
@@ -21,10 +24,39 @@ ENCODERS: dict[str, tuple[str, str]] = {
 }
 
 
+class WeightsUnavailable(OSError):
+    """ImageNet weights are neither in the torch hub cache nor downloadable; the message says what to copy where."""
+
+
+def imagenet_weights(name: str) -> torchvision.models.WeightsEnum:
+    """torchvision's ImageNet weights entry (``IMAGENET1K_V1``) for encoder ``name``."""
+    return getattr(torchvision.models, ENCODERS[name][1]).IMAGENET1K_V1
+
+
 def imagenet_weights_path(name: str) -> Path:
-    """Where torchvision's ImageNet weights for ``name`` lie in the local torch hub cache."""
-    weights = getattr(torchvision.models, ENCODERS[name][1]).IMAGENET1K_V1
-    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(weights.url)
+    """Where torchvision's ImageNet weights for ``name`` lie in the torch hub cache (``$TORCH_HOME`` honoured)."""
+    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(imagenet_weights(name).url)
+
+
+def load_imagenet_state(name: str) -> dict[str, Tensor]:
+    """ImageNet state dict of ``name`` via torchvision's weights API: the cached file, else a download into the
+    torch hub cache (hash-checked). One-line errors: WeightsUnavailable when the download fails (no network),
+    ValueError when the cached file cannot be read."""
+    weights, path = imagenet_weights(name), imagenet_weights_path(name)
+    try:
+        return weights.get_state_dict(progress=True, check_hash=True, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - sorted below into network, download and cached-file problems
+        why = f"{type(e).__name__}: {getattr(e, 'reason', None) or e}".splitlines()[0]
+        if path.is_file():
+            raise ValueError(
+                f"{path}: the cached ImageNet weights for {name} cannot be read ({why}); delete the file to download "
+                f"it again, or copy {weights.url} there"
+            ) from e
+        cause = "no network?" if isinstance(e, OSError) else "download failed:"
+        raise WeightsUnavailable(
+            f"{path}: ImageNet weights for {name} are not in the torch hub cache and cannot be downloaded ({cause} "
+            f"{why}); copy {weights.url} to {path}, or pass model.encoder_weights=none|<path to a state dict>"
+        ) from e
 
 
 def load_encoder_state(name: str, encoder_weights: str | os.PathLike | None) -> dict[str, Tensor] | None:
@@ -32,17 +64,18 @@ def load_encoder_state(name: str, encoder_weights: str | os.PathLike | None) -> 
     if encoder_weights is None or str(encoder_weights).lower() == "none":
         return None
     if str(encoder_weights) == "imagenet":
-        path = imagenet_weights_path(name)
-        if not path.is_file():
-            raise FileNotFoundError(
-                f"ImageNet weights for {name} are not in the local torch hub cache ({path}); nothing is downloaded "
-                f"at run time: copy the file there, pass encoder_weights=<path to a state dict>, or use none"
-            )
+        state = load_imagenet_state(name)
     else:
         path = Path(encoder_weights)
         if not path.is_file():
-            raise FileNotFoundError(f"encoder_weights file {path} does not exist")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+            what = "is a folder, not a state dict file" if path.is_dir() else "encoder_weights file does not exist"
+            raise FileNotFoundError(f"{path}: {what} (model.encoder_weights=none|imagenet|<path to a state dict>)")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001 - a foreign file fails in many ways
+            raise ValueError(f"{path}: encoder_weights is not a torch state dict ({type(e).__name__})") from e
+        if not isinstance(state, dict):
+            raise ValueError(f"{path}: encoder_weights is not a state dict (got {type(state).__name__})")
     state = {k.removeprefix("encoder."): v for k, v in state.items()}
     # Our encoder names the stem "stem.0" / "stem.1"; torchvision's ResNet calls them conv1 / bn1.
     return {k.replace("stem.0.", "conv1.", 1).replace("stem.1.", "bn1.", 1): v for k, v in state.items()}
