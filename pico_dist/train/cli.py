@@ -1,33 +1,55 @@
-"""``train.py`` / ``accelerate launch train.py --config configs/paper.yaml data.root=/data/SurgRIPE``."""
+"""``train.py`` / ``accelerate launch train.py [--config configs/paper.yaml] data.root=/data/SurgRIPE``.
+
+Without ``--config`` the paper's settings are used: ``configs/paper.yaml`` of the repository (beside
+``train.py``), whatever the working directory. Errors are one line (`pico_dist.errors`); ``--debug`` or
+``PICO_DEBUG=1`` shows the traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+from pico_dist.errors import debug_requested, run_reporting_errors
+
+#: The repository root: the folder holding train.py, configs/ and the pico_dist package.
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def default_config_path() -> Path:
+    """``<repository>/configs/paper.yaml`` (resolved from the package's location, not the working directory)."""
+    return REPO_ROOT / "configs" / "paper.yaml"
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         description="Train PICO (one process, or many under `accelerate launch`).",
         epilog="Overrides are dotted keys: data.root=/data/SurgRIPE data.tool=MBF loss.preset=rt+seg train.epochs=3",
     )
-    parser.add_argument("--config", required=True, help="YAML config (configs/paper.yaml, demo.yaml, smoke.yaml)")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help=f"YAML config: configs/paper.yaml, demo.yaml, smoke.yaml (default: {default_config_path()})",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback of an error (or PICO_DEBUG=1)")
     parser.add_argument("overrides", nargs="*", help="section.key=value")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse the command line, load the config and train; exit codes: 0 done, 1 bad input, 2 config error,
+    3 tracking server unreachable."""
+    args = build_parser().parse_args(argv)
 
     from pico_dist.train.config import ConfigError, load_config
     from pico_dist.train.loop import train
     from pico_dist.train.tracking import TrackingUnavailable
 
-    try:
-        cfg = load_config(args.config, args.overrides)
-    except ConfigError as e:
-        print(f"config error: {e}", file=sys.stderr)
-        return 2
-    try:
-        train(cfg)
-    except TrackingUnavailable as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 3
-    return 0
+    def job() -> int:
+        train(load_config(args.config or default_config_path(), args.overrides))
+        return 0
+
+    handlers = [(ConfigError, "config error", 2), (TrackingUnavailable, "error", 3)]
+    return run_reporting_errors(job, debug_requested(args.debug), handlers)

@@ -1,0 +1,90 @@
+"""Command-line errors in one line: ``error: <file or argument>: <what is wrong>``, exit non-zero, no traceback.
+
+Both entry points (``train.py`` and ``pico-dist``) run their work through `run_reporting_errors`. The Python
+traceback is shown only with ``--debug`` or ``PICO_DEBUG=1``. Under ``accelerate launch`` / torchrun only the
+main process of each machine (``LOCAL_RANK`` 0) prints the line, so an error every rank hits is printed once;
+with debug, every rank prints its traceback. Every failing rank also writes the line to its torchrun error file
+(``TORCHELASTIC_ERROR_FILE``), so the launcher's failure summary names it as the root cause, even when the
+error is one rank's own or torchrun stopped the main process before it printed.
+
+Expected errors are those of bad input or environment: `OSError` (missing files, no network), `ValueError`
+(``DataError``, ``ConfigError``, ``CheckpointError`` and the library's argument checks) and `KeyError`. Anything
+else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
+
+DEBUG_ENV = "PICO_DEBUG"
+
+#: Exception types that are reported in one line (after the caller's own handlers).
+USER_ERRORS: tuple[type[BaseException], ...] = (OSError, ValueError, KeyError)
+
+#: (exception types, line prefix, exit code): ``(ConfigError, "config error", 2)`` prints ``config error: …``.
+ErrorHandler = tuple[type[BaseException] | tuple[type[BaseException], ...], str, int]
+
+
+def debug_requested(flag: bool = False) -> bool:
+    """True when ``--debug`` was given or ``PICO_DEBUG`` is set to 1/true/yes/on."""
+    return flag or os.environ.get(DEBUG_ENV, "").strip().lower() in {"1", "true", "yes", "on"}
+
+
+def is_main_process() -> bool:
+    """False only in a non-zero local rank of a torchrun / ``accelerate launch`` job (read from ``LOCAL_RANK``)."""
+    rank = os.environ.get("LOCAL_RANK", "0").strip()
+    return not rank.isdigit() or int(rank) == 0
+
+
+def one_line(error: BaseException) -> str:
+    """The error's message on one line (a KeyError's key without its quotes; the type name if there is none)."""
+    if isinstance(error, KeyError) and len(error.args) == 1 and isinstance(error.args[0], str):
+        text = error.args[0]
+    else:
+        text = str(error)
+    parts = [line.strip() for line in text.splitlines() if line.strip()]
+    return "; ".join(parts) if parts else type(error).__name__
+
+
+def record_for_launcher(line: str, callstack: str | None = None) -> None:
+    """Write ``line`` (and the traceback, if given) to this rank's torchrun error file, when there is one.
+
+    torchrun's failure summary (printed by ``accelerate launch --multi_gpu``) then shows it under "Root Cause"
+    instead of "To enable traceback see: …". Best effort: an unwritable file is ignored.
+    """
+    path = os.environ.get("TORCHELASTIC_ERROR_FILE")
+    if not path:
+        return
+    data = {"message": line, "extraInfo": {"py_callstack": callstack or line, "timestamp": str(int(time.time()))}}
+    try:
+        with open(path, "w") as f:
+            json.dump({"message": data}, f)
+    except OSError:
+        pass
+
+
+def run_reporting_errors(main: Callable[[], int], debug: bool, handlers: Sequence[ErrorHandler] = ()) -> int:
+    """Run ``main()`` and return its exit code; an expected error becomes one line on stderr and a non-zero code.
+
+    ``handlers`` are tried in order before the default ``(USER_ERRORS, "error", 1)``; an exception that none of
+    them matches propagates with its traceback. With ``debug`` the traceback is printed too (every rank).
+    """
+    try:
+        return main()
+    except Exception as e:
+        for types, prefix, code in (*handlers, (USER_ERRORS, "error", 1)):
+            if isinstance(e, types):
+                line = f"{prefix}: {one_line(e)}"
+                callstack = traceback.format_exc() if debug else None
+                if callstack:
+                    print(callstack, file=sys.stderr, end="", flush=True)
+                if is_main_process():
+                    print(line, file=sys.stderr, flush=True)
+                record_for_launcher(line, callstack)
+                return code
+        raise
