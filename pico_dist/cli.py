@@ -38,8 +38,10 @@ def _synth(args: argparse.Namespace) -> int:
     from pico_dist.synth.generator import generate_dataset
 
     counts = {"TRAIN": args.train, "TEST": args.test, "TEST_OCC": args.test_occ}
-    out = generate_dataset(args.out, tools=args.tools, counts=counts, seed=args.seed, workers=args.workers)
-    print(f"wrote {sum(counts.values()) * len(args.tools)} frames to {out}")
+    out = generate_dataset(
+        args.out, tools=args.tools, counts=counts, seed=args.seed, workers=args.workers, pose_prior=args.pose_prior
+    )
+    print(f"wrote {sum(counts.values()) * len(args.tools)} frames ({args.pose_prior} pose prior) to {out}")
     return 0
 
 
@@ -89,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-occ", type=non_negative_int, default=8, help="TEST_OCC (occluded) frames per tool")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--workers", type=positive_int, default=1, help="parallel rendering processes")
+    p.add_argument(
+        "--pose-prior",
+        choices=["surgripe", "wide"],
+        default="surgripe",
+        help="surgripe: a fixed port as in the challenge (shaft from one side, roll within ±60°); wide: any roll",
+    )
     p.set_defaults(func=_synth)
 
     p = sub.add_parser("check-data", parents=[common], help="validate a SurgRIPE-layout root; exit 1 on any problem")

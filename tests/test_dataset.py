@@ -14,7 +14,7 @@ from pico_dist.data.augment import AugmentConfig, roll_about_optical_axis
 from pico_dist.data.crop import EmptyMaskError, crop_mask, crop_rgb, mask_box, square_box
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset, train_val_split
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.geometry import decode_pose, geodesic_angle, project, transform_points
+from pico_dist.geometry import compose_pose, decode_pose, geodesic_angle, project, transform_points
 
 
 def test_mask_box_margin_and_square() -> None:
@@ -44,18 +44,27 @@ def test_train_val_split_is_seeded_and_disjoint() -> None:
     assert train_val_split(1147, 0.1, seed=3) == (tr, va) and train_val_split(1147, 0.1, seed=4) != (tr, va)
 
 
+@pytest.mark.parametrize("allocentric", [False, True])
 @pytest.mark.parametrize("scale_invariant_z", [False, True])
 @pytest.mark.parametrize("square", [False, True])
-def test_targets_round_trip_to_the_ground_truth_pose(organisers_root, tmp_path, square, scale_invariant_z) -> None:
+def test_targets_round_trip_to_the_ground_truth_pose(
+    organisers_root, tmp_path, square, scale_invariant_z, allocentric
+) -> None:
     split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
-    cfg = DatasetConfig(crop=CropConfig(square=square, scale_invariant_z=scale_invariant_z))
+    cfg = DatasetConfig(crop=CropConfig(square=square, scale_invariant_z=scale_invariant_z, allocentric=allocentric))
     ds = PICODataset(split, config=cfg, cache_dir=tmp_path)
     for i in range(len(ds)):
         b = ds[i]
-        kw = {"out_size": (224, 224), "scale_invariant_z": scale_invariant_z}
-        P = decode_pose(
-            b["R"].double(), b["xy"].double(), b["z"].double(), b["K_full"].double(), b["box"].double(), **kw
-        )
+        R_net = b["R_crop"].double().T @ b["R"].double()  # the network's target rotation
+        assert allocentric or torch.equal(b["R_crop"], torch.eye(3))
+        # the batch's decoding factors and the flags decode to the same pose: the one decoding path
+        kw = {"out_size": (224, 224), "scale_invariant_z": scale_invariant_z, "allocentric": allocentric}
+        P = decode_pose(R_net, b["xy"].double(), b["z"].double(), b["K_full"].double(), b["box"].double(), **kw)
+        P2 = compose_pose(
+            R_net, b["xy"].double(), b["z"].double(), b["K_full"].double(), b["box"].double(),
+            b["z_to_mm"].double(), b["R_crop"].double(),
+        )  # fmt: skip
+        assert torch.allclose(P, P2, atol=1e-4)
         gt = split[i].pose
         assert np.abs(P[:, 3].numpy() - gt[:, 3]).max() < 1e-3  # mm; float32 storage of xy/z
         assert math.degrees(geodesic_angle(P[:, :3], torch.from_numpy(gt[:, :3])).item()) < 1e-3
@@ -113,7 +122,10 @@ def test_augmented_items_still_round_trip(organisers_root, tmp_path) -> None:
     for i in range(4):
         b = ds[i]
         rolled += not torch.allclose(b["pose"], torch.from_numpy(split[i].pose).float())
-        P = decode_pose(b["R"].double(), b["xy"].double(), b["z"].double(), b["K_full"].double(), b["box"].double())
+        P = compose_pose(
+            b["R"].double(), b["xy"].double(), b["z"].double(), b["K_full"].double(), b["box"].double(),
+            b["z_to_mm"].double(), b["R_crop"].double(),
+        )  # fmt: skip
         assert np.abs(P[:, 3].numpy() - b["pose"][:, 3].double().numpy()).max() < 1e-3
         uv = project(transform_points(b["R"], b["pose"][:, 3], b["model_points"]), b["K"]).round().long()
         inside = (uv >= 0).all(1) & (uv < 224).all(1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 from helpers import random_rotations
 from hypothesis import given
@@ -17,6 +18,7 @@ from pico_dist.geometry import (
     back_project,
     crop_affine,
     crop_K,
+    crop_rotation,
     decode_pose,
     encode_pose,
     geodesic_angle,
@@ -24,6 +26,7 @@ from pico_dist.geometry import (
     matrix_to_rotation_6d,
     project,
     project_to_so3,
+    ray_rotation,
     rotation_6d_to_matrix,
     transform_points,
 )
@@ -127,15 +130,15 @@ def test_crop_affine_maps_box_edges_to_crop_edges() -> None:
     assert torch.allclose(out, torch.tensor([[-0.5, -0.5], [223.5, 111.5]], dtype=torch.float64))
 
 
-@given(seeds, boxes, st.booleans())
-def test_pose_encoding_round_trip(seed: int, box, scale_invariant_z: bool) -> None:
+@given(seeds, boxes, st.booleans(), st.booleans())
+def test_pose_encoding_round_trip(seed: int, box, scale_invariant_z: bool, allocentric: bool) -> None:
     rng = np.random.default_rng(seed)
     R = torch.from_numpy(random_rotations(seed, 1))[0]
     t = torch.from_numpy(rng.uniform([-60, -40, 50], [60, 40, 200]))
     P = torch.cat([R, t[:, None]], dim=1)
     K = torch.from_numpy(official_K("MBF"))
     b = torch.tensor(box, dtype=torch.float64)
-    kw = {"out_size": (224, 224), "scale_invariant_z": scale_invariant_z}
+    kw = {"out_size": (224, 224), "scale_invariant_z": scale_invariant_z, "allocentric": allocentric}
     Rr, xy, z = encode_pose(P, K, b, **kw)
     P2 = decode_pose(Rr, xy, z, K, b, **kw)
     assert (P2[:, 3] - t).abs().max().item() < 1e-6  # mm
@@ -160,3 +163,49 @@ def test_transform_points_batched(seed: int) -> None:
     X = torch.from_numpy(np.random.default_rng(seed + 1).normal(size=(2, 7, 3)))
     Y = transform_points(R, t, X)
     assert torch.allclose(Y[1, 3], R[1] @ X[1, 3] + t[1])
+
+
+@given(st.floats(-400, 400), st.floats(-300, 300))
+def test_ray_rotation_takes_the_optical_axis_to_the_ray(u: float, v: float) -> None:
+    K = torch.from_numpy(official_K("LND"))
+    ray = torch.linalg.inv(K) @ torch.tensor([K[0, 2] + u, K[1, 2] + v, 1.0], dtype=torch.float64)
+    R = ray_rotation(ray)
+    assert bool(is_rotation(R, atol=1e-9))
+    assert torch.allclose(R @ torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), ray / ray.norm(), atol=1e-12)
+    # the smallest such rotation: its axis is perpendicular to both the optical axis and the ray
+    angle = geodesic_angle(R, torch.eye(3, dtype=torch.float64))
+    assert abs(angle.item() - math.acos((ray / ray.norm())[2].item())) < 1e-7
+
+
+def test_crop_rotation_is_the_identity_for_a_crop_centred_on_the_principal_point() -> None:
+    K = torch.from_numpy(official_K("MBF"))
+    cx, cy = K[0, 2].item() + 0.5, K[1, 2].item() + 0.5  # pixel centres at integers, box edges at half pixels
+    box = torch.tensor([cx - 50, cy - 40, cx + 50, cy + 40], dtype=torch.float64)
+    assert torch.allclose(crop_rotation(K, box), torch.eye(3, dtype=torch.float64), atol=1e-12)
+    # off-centre crops turn by the angle of their ray (~22° for a crop 330 px to the right)
+    off = box + torch.tensor([330.0, 0.0, 330.0, 0.0], dtype=torch.float64)
+    deg = math.degrees(geodesic_angle(crop_rotation(K, off), torch.eye(3, dtype=torch.float64)).item())
+    assert deg == pytest.approx(math.degrees(math.atan(330.0 / K[0, 0].item())), abs=1e-6)
+
+
+def test_allocentric_target_is_the_same_for_the_same_view_along_another_ray() -> None:
+    """Turning the camera (about its centre) so the tool sits on another ray changes the camera rotation but not
+    the allocentric target."""
+    K = torch.from_numpy(official_K("LND"))
+    R = torch.from_numpy(random_rotations(4, 1))[0]
+    t = torch.tensor([0.0, 0.0, 100.0], dtype=torch.float64)
+    uv = torch.tensor([200.0, 100.0], dtype=torch.float64)
+    ray = torch.linalg.inv(K) @ torch.tensor([uv[0], uv[1], 1.0], dtype=torch.float64)
+    Q = ray_rotation(ray)  # a camera rotation that moves the tool from the principal ray to this ray
+    P0 = torch.cat([R, t[:, None]], 1)
+    P1 = Q @ P0
+
+    def box_around(P):
+        x = K @ P[:, 3]
+        c = x[:2] / x[2]
+        return torch.cat([c - 60 + 0.5, c + 60 + 0.5])
+
+    R0, _, _ = encode_pose(P0, K, box_around(P0), allocentric=True)
+    R1, _, _ = encode_pose(P1, K, box_around(P1), allocentric=True)
+    assert math.degrees(geodesic_angle(R0, R1).item()) < 1e-6
+    assert math.degrees(geodesic_angle(P0[:, :3], P1[:, :3]).item()) > 10.0

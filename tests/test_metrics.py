@@ -24,6 +24,7 @@ from pico_dist.metrics import (
     proj2d_distance_px,
     proj2d_pass,
     rot_error_deg,
+    rot_error_sym_deg,
     spearman,
     trans_error_mm,
     xy_error_mm,
@@ -257,6 +258,7 @@ def test_pose_metrics_container():
     assert set(d) == {
         "trans_error_mm",
         "rot_error_deg",
+        "rot_error_sym_deg",
         "add_10",
         "add_mean_mm",
         "adds_10",
@@ -461,3 +463,33 @@ def test_per_frame_function_shape_errors():
         add_distance_mm(np.stack([np.eye(3)] * 2), np.zeros((3, 3)), np.eye(3), np.zeros(3), CUBE)
     with pytest.raises(ValueError, match=r"model points must have shape \(M,3\)"):
         adds_distance_mm(np.eye(3), np.zeros(3), np.eye(3), np.zeros(3), CUBE[:, :2])
+
+
+# ---------------------------------------------------------------------------------------------------- symmetry
+
+
+def test_rot_error_sym_is_the_minimum_over_the_group_and_official_without_one():
+    R_gt = random_rotations(11, 5)
+    half_turn = rot_z(180.0)
+    group = np.stack([np.eye(3), half_turn])
+    twin = R_gt @ half_turn  # the same picture for a model symmetric under the half turn
+    np.testing.assert_allclose(rot_error_deg(twin, R_gt), 180.0, atol=1e-5)
+    np.testing.assert_allclose(rot_error_sym_deg(twin, R_gt, group), 0.0, atol=1e-5)
+    # a 10° error about the model's x axis stays 10° whichever twin it is measured against
+    near = twin @ Rotation.from_euler("x", 10, degrees=True).as_matrix()
+    np.testing.assert_allclose(rot_error_sym_deg(near, R_gt, group), 10.0, atol=1e-6)
+    # no group (an asymmetric model): the official error
+    np.testing.assert_array_equal(rot_error_sym_deg(near, R_gt), rot_error_deg(near, R_gt))
+    assert (rot_error_sym_deg(near, R_gt, group) <= rot_error_deg(near, R_gt)).all()
+
+
+def test_pose_metrics_reports_the_symmetry_aware_error_beside_the_official_one():
+    R_gt = random_rotations(12, 3)
+    t = np.array([[0.0, 0.0, 100.0]] * 3)
+    P_g = np.concatenate([R_gt, t[..., None]], axis=2)
+    P_p = np.concatenate([R_gt @ rot_z(180.0), t[..., None]], axis=2)
+    group = np.stack([np.eye(3), rot_z(180.0)])
+    m = pose_metrics(P_p, P_g, CUBE, 20.0, K, symmetries=group)
+    assert m.rot_error_deg == pytest.approx(180.0, abs=1e-4) and m.rot_error_sym_deg == pytest.approx(0.0, abs=1e-4)
+    assert m.per_frame["rot_error_sym_deg"].shape == (3,)
+    assert pose_metrics(P_p, P_g, CUBE, 20.0, K).rot_error_sym_deg == pytest.approx(180.0, abs=1e-4)

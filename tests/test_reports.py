@@ -193,11 +193,12 @@ def test_markdown(ours, baseline):
     assert set(lines[1].replace("|", "").replace("-", "").replace(":", "")) == set()
     cells = [c.strip() for c in lines[1 + 7].strip("|").split("|")]  # PICO row
     assert cells[1:6] == ["PICO", "single", "-", "6.24", "5.78"]
-    assert cells[6] == "0.12" and cells[7] == "-"
+    assert cells[6] == "-"  # the paper reports no symmetry-aware rotation error
+    assert cells[7] == "0.12" and cells[8] == "-"
     assert "A\\|B" in lines[2]
     mine = [c.strip() for c in lines[-2].strip("|").split("|")]
     assert mine[3] == str(ours.n_frames) and mine[4] == f"{ours.trans_error_mm:.2f}"
-    assert mine[6] == f"{ours.add_10:.2f}"
+    assert mine[6] == f"{ours.rot_error_sym_deg:.2f}" and mine[7] == f"{ours.add_10:.2f}"
     with pytest.raises(ValueError):
         to_markdown([])
 

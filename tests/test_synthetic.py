@@ -125,7 +125,7 @@ def test_depth_agrees_with_mask_and_pose(dataset: Path) -> None:
 def test_same_seed_byte_identical_across_workers_other_seed_differs(dataset: Path, tmp_path: Path) -> None:
     again = generate_dataset(tmp_path / "seed0_w2", TOOLS, COUNTS, seed=0, workers=2, progress=False)
     ref, new = _hashes(dataset), _hashes(again)
-    assert len(ref) == 2 * (3 * sum(COUNTS.values()) + sum(COUNTS.values()) + 2 * len(COUNTS))
+    assert len(ref) == 2 * (3 * sum(COUNTS.values()) + sum(COUNTS.values()) + 2 * len(COUNTS)) + 1  # + synth.json
     assert ref == new
     other = generate_dataset(tmp_path / "seed1", ("LND",), {"TRAIN": 2}, seed=1, workers=1, progress=False)
     h1 = _hashes(other)

@@ -1,11 +1,12 @@
 """The torch Dataset: one SurgRIPE frame -> a dict of tensors for PICO.
 
 Per item: ``image`` (3,S,S) ImageNet-normalised crop, ``mask`` (1,S,S) {0,1}, ``depth`` (1,S,S) pseudo-depth mm
-(0 = no depth), ``R`` (3,3), ``xy`` (2,) joint origin in the crop [0,1], ``z`` () mm (or mm / resize ratio
-with scale-invariant z), ``K`` (3,3) of the crop, ``box`` (4,) crop box in the full image (pixel edges),
-``z_to_mm`` () the factor from the z target to camera z in mm (1, or the resize ratio), ``pose`` (3,4) full-image
-ground truth, ``K_full`` (3,3), ``model_points`` (M,3) mm (a fixed sample),
-``diameter_mm`` (), ``tool`` str, ``name`` str.
+(0 = no depth), ``R`` (3,3) camera rotation, ``xy`` (2,) joint origin in the crop [0,1], ``z`` () mm (or mm /
+resize ratio with scale-invariant z), ``K`` (3,3) of the crop, ``box`` (4,) crop box in the full image (pixel
+edges), ``z_to_mm`` () the factor from the z target to camera z in mm (1, or the resize ratio), ``R_crop`` (3,3)
+the rotation from the network's rotation to the camera's (the identity, or the crop's ray rotation when
+allocentric), ``pose`` (3,4) full-image ground truth, ``K_full`` (3,3), ``model_points`` (M,3) mm (a fixed
+sample), ``diameter_mm`` (), ``tool`` str, ``name`` str.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pico_dist.data.crop import BoxSource, EmptyMaskError, crop_depth, crop_mask
 from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthParams
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.camera import crop_K
-from pico_dist.geometry.pose_encoding import encode_translation
+from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -37,12 +38,15 @@ def default_cache_dir() -> Path:
 @dataclass(frozen=True)
 class CropConfig:
     """image_size: side S of the network input px; margin_px: added to each side of the mask box;
-    square: square crops (off in the paper); scale_invariant_z: z target divided by the resize ratio."""
+    square: square crops (off in the paper); scale_invariant_z: z target divided by the resize ratio;
+    allocentric: the rotation target is relative to the viewing ray through the crop centre (off in the paper:
+    the camera rotation), see `pico_dist.geometry.pose_encoding`."""
 
     image_size: int = 224
     margin_px: float = 30.0
     square: bool = False
     scale_invariant_z: bool = False
+    allocentric: bool = False
 
 
 @dataclass(frozen=True)
@@ -136,11 +140,10 @@ class PICODataset(Dataset):
         if aug.photometric:
             rgb_c = photometric(rgb_c, aug, rng)
         K_crop = crop_K(s.K, box, out)
-        pose_t = torch.from_numpy(pose)
-        xy, z = encode_translation(
-            pose_t[:, 3], torch.from_numpy(s.K), torch.from_numpy(box), out, self.config.crop.scale_invariant_z
-        )
-        z_to_mm = (pose_t[2, 3] / z) if self.config.crop.scale_invariant_z else torch.tensor(1.0)
+        pose_t, K_t, box_t = torch.from_numpy(pose), torch.from_numpy(s.K), torch.from_numpy(box)
+        c = self.config.crop
+        xy, z = encode_translation(pose_t[:, 3], K_t, box_t, out, c.scale_invariant_z)
+        z_to_mm, R_crop = crop_decoding(K_t, box_t, out, c.scale_invariant_z, c.allocentric)
         return {
             "image": normalise_image(rgb_c),
             "mask": torch.from_numpy(crop_mask(mask, box, out).astype(np.float32))[None],
@@ -149,6 +152,7 @@ class PICODataset(Dataset):
             "xy": xy.float(),
             "z": z.float(),
             "z_to_mm": z_to_mm.float(),
+            "R_crop": R_crop.float(),
             "K": torch.from_numpy(K_crop).float(),
             "box": torch.from_numpy(box).float(),
             "pose": pose_t.float(),

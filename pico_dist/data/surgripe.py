@@ -21,6 +21,7 @@ import yaml
 from natsort import natsorted
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM
+from pico_dist.data.model_symmetry import model_symmetry_group
 from pico_dist.geometry.so3 import ROTATION_ATOL, rotation_problems
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -332,6 +333,12 @@ class SurgRIPESplit:
     def model_points(self) -> np.ndarray:
         """(N,3) model points of the joint, mm."""
         return read_model_points(self.dir / self.model_file)
+
+    @cached_property
+    def symmetries(self) -> np.ndarray:
+        """(G,3,3) symmetry group of joint.npy (the identity alone for an asymmetric model), for the
+        symmetry-aware rotation error; computed once per model and cached on disk."""
+        return model_symmetry_group(self.model_points)
 
     @cached_property
     def diameter_mm(self) -> float:

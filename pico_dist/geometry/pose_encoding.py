@@ -8,6 +8,16 @@ A camera translation ``t_mm`` (3,) is encoded as
 
 Decoding inverts it: ``u = ox (x1 - x0) + x0 - 0.5`` and ``t = z K⁻¹ [u, v, 1]ᵀ``. All functions are
 batched: t (...,3), K (...,3,3), box (...,4) = (x0, y0, x1, y1) pixel edges of the full image.
+
+Rotation: the network's rotation is the camera rotation (*egocentric*, paper), or optionally *allocentric*: the
+rotation relative to the viewing ray through the crop's centre, ``R_cam = R_crop R_net`` with ``R_crop`` the
+smallest rotation taking the optical axis to that ray (`crop_rotation`). A crop-based network sees the same
+picture of the tool at the same allocentric rotation wherever the crop lies in the image, whereas the camera
+rotation of that picture changes with the ray (up to ~25° across a SurgRIPE frame).
+
+`crop_decoding` gives the two per-crop factors (``z_to_mm``, ``R_crop``) for either option; `compose_pose` is the
+one function that turns the network's (R_net, xy, z) and the crop into the camera pose [R|t] (`decode_pose`
+computes the factors first): training, evaluation, export and inference all call it.
 """
 
 from __future__ import annotations
@@ -56,13 +66,91 @@ def decode_translation(
     return ray * (z / ray[..., 2]).unsqueeze(-1)
 
 
-def encode_pose(P: Tensor, K: Tensor, box: Tensor, **kw) -> tuple[Tensor, Tensor, Tensor]:
-    """Camera pose P (...,3,4) [R|t] -> (R (...,3,3), xy (...,2), z (...))."""
-    xy, z = encode_translation(P[..., :, 3], K, box, **kw)
-    return P[..., :, :3], xy, z
+def ray_rotation(ray: Tensor) -> Tensor:
+    """The smallest rotation (...,3,3) taking the optical axis (0,0,1) to the direction of ray (...,3) (z > 0).
+
+    Rodrigues' formula with axis ``e_z × d`` and ``cos = d_z``: ``I + [v]× + [v]×² / (1 + d_z)``.
+    """
+    d = ray / torch.linalg.norm(ray, dim=-1, keepdim=True)
+    vx, vy, c = -d[..., 1], d[..., 0], d[..., 2]  # v = e_z × d = (-d_y, d_x, 0)
+    zero = torch.zeros_like(c)
+    V = torch.stack(
+        [
+            torch.stack([zero, zero, vy], -1),
+            torch.stack([zero, zero, -vx], -1),
+            torch.stack([-vy, vx, zero], -1),
+        ],
+        dim=-2,
+    )
+    eye = torch.eye(3, dtype=d.dtype, device=d.device).expand(V.shape)
+    return eye + V + (V @ V) / (1.0 + c)[..., None, None]
 
 
-def decode_pose(R: Tensor, xy: Tensor, z: Tensor, K: Tensor, box: Tensor, **kw) -> Tensor:
-    """(R (...,3,3), xy (...,2), z (...)) -> camera pose P (...,3,4) [R|t], t in mm."""
-    t = decode_translation(xy, z, K, box, **kw)
-    return torch.cat([R, t.unsqueeze(-1)], dim=-1)
+def crop_rotation(K: Tensor, box: Tensor) -> Tensor:
+    """``R_crop`` (...,3,3): `ray_rotation` of the viewing ray through the centre of crop ``box`` (...,4)."""
+    centre = torch.stack([(box[..., 0] + box[..., 2]) / 2 - 0.5, (box[..., 1] + box[..., 3]) / 2 - 0.5], dim=-1)
+    pixel = torch.cat([centre, torch.ones_like(centre[..., :1])], dim=-1)
+    return ray_rotation((torch.linalg.inv(K) @ pixel.unsqueeze(-1)).squeeze(-1))
+
+
+def crop_decoding(
+    K: Tensor,
+    box: Tensor,
+    out_size: tuple[int, int] = (224, 224),
+    scale_invariant_z: bool = False,
+    allocentric: bool = False,
+) -> tuple[Tensor, Tensor]:
+    """The per-crop decoding factors: (``z_to_mm`` (...), the factor from the z target to camera z in mm — 1, or
+    the resize ratio with scale-invariant z; ``R_crop`` (...,3,3), camera rotation = R_crop @ network rotation —
+    the identity, or `crop_rotation` when allocentric)."""
+    z_to_mm = crop_resize_ratio(box, out_size) if scale_invariant_z else torch.ones_like(box[..., 0])
+    if allocentric:
+        R_crop = crop_rotation(K, box)
+    else:
+        R_crop = torch.eye(3, dtype=box.dtype, device=box.device).expand(*box.shape[:-1], 3, 3)
+    return z_to_mm, R_crop
+
+
+def encode_pose(
+    P: Tensor,
+    K: Tensor,
+    box: Tensor,
+    out_size: tuple[int, int] = (224, 224),
+    scale_invariant_z: bool = False,
+    allocentric: bool = False,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Camera pose P (...,3,4) [R|t] -> the network's targets (R_net (...,3,3), xy (...,2), z (...)).
+
+    ``R_net = R_cropᵀ R`` (R itself unless allocentric)."""
+    xy, z = encode_translation(P[..., :, 3], K, box, out_size, scale_invariant_z)
+    _, R_crop = crop_decoding(K, box, out_size, scale_invariant_z, allocentric)
+    return R_crop.transpose(-1, -2) @ P[..., :, :3], xy, z
+
+
+def compose_pose(
+    R_net: Tensor, xy: Tensor, z: Tensor, K: Tensor, box: Tensor, z_to_mm: Tensor, R_crop: Tensor
+) -> Tensor:
+    """The network's outputs for a crop -> camera pose P (...,3,4) [R|t], t in mm, given the crop's decoding
+    factors.
+
+    R_net (...,3,3) the network's rotation, xy (...,2) the origin in the crop, z (...) the z target; K (...,3,3)
+    of the full image, box (...,4) the crop; z_to_mm (...) and R_crop (...,3,3) from `crop_decoding` (a
+    `PICODataset` batch carries both).
+    """
+    t = decode_translation(xy, z * z_to_mm, K, box)
+    return torch.cat([R_crop @ R_net, t.unsqueeze(-1)], dim=-1)
+
+
+def decode_pose(
+    R_net: Tensor,
+    xy: Tensor,
+    z: Tensor,
+    K: Tensor,
+    box: Tensor,
+    out_size: tuple[int, int] = (224, 224),
+    scale_invariant_z: bool = False,
+    allocentric: bool = False,
+) -> Tensor:
+    """Inverse of `encode_pose`: the network's (R_net, xy, z) for crop ``box`` -> camera pose P (...,3,4) mm."""
+    z_to_mm, R_crop = crop_decoding(K, box, out_size, scale_invariant_z, allocentric)
+    return compose_pose(R_net, xy, z, K, box, z_to_mm, R_crop)

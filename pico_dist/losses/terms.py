@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from pico_dist.geometry.camera import project, transform_points
-from pico_dist.geometry.pose_encoding import decode_translation
+from pico_dist.geometry.pose_encoding import compose_pose
 from pico_dist.geometry.rotations import geodesic_angle
 from pico_dist.models.pico import LENGTH_UNIT_MM
 
@@ -39,11 +39,10 @@ def image_size(batch: Batch) -> int:
     return int(batch["image"].shape[-1])
 
 
-def predicted_translation(out: Output, batch: Batch) -> Tensor:
-    """Camera translation t_pred (B,3) mm decoded from the predicted xy and z with the batch's crop boxes."""
-    S = image_size(batch)
-    z_mm = out["z"] * batch["z_to_mm"]
-    return decode_translation(out["xy"], z_mm, batch["K_full"], batch["box"], out_size=(S, S))
+def predicted_pose(out: Output, batch: Batch) -> Tensor:
+    """Camera pose P_pred (B,3,4) [R|t] mm: the network's R, xy and z decoded with the batch's crops
+    (`pico_dist.geometry.pose_encoding.compose_pose`)."""
+    return compose_pose(out["R"], out["xy"], out["z"], batch["K_full"], batch["box"], batch["z_to_mm"], batch["R_crop"])
 
 
 def predicted_points_px(out: Output, batch: Batch, n_points: int | None = None) -> Tensor:
@@ -52,8 +51,8 @@ def predicted_points_px(out: Output, batch: Batch, n_points: int | None = None) 
     if n_points is not None and n_points < pts.shape[1]:
         step = pts.shape[1] // n_points
         pts = pts[:, ::step][:, :n_points]
-    cam = transform_points(out["R"], predicted_translation(out, batch), pts)
-    return project(cam, batch["K"])
+    P = predicted_pose(out, batch)
+    return project(transform_points(P[..., :3], P[..., 3], pts), batch["K"])
 
 
 def loss_seg(out: Output, batch: Batch) -> Tensor:
@@ -146,15 +145,16 @@ def loss_projection_soft(
 def loss_points(out: Output, batch: Batch) -> Tensor:
     """RMSE between model points under the predicted and the ground-truth pose, in LENGTH_UNIT_MM."""
     pts = batch["model_points"]
-    pred = transform_points(out["R"], predicted_translation(out, batch), pts)
+    P = predicted_pose(out, batch)
+    pred = transform_points(P[..., :3], P[..., 3], pts)
     gt = transform_points(batch["R"], batch["pose"][:, :, 3], pts)
     rmse = torch.sqrt(((pred - gt) ** 2).sum(-1).mean(-1) + 1e-12)
     return rmse / LENGTH_UNIT_MM
 
 
 def loss_rotation(out: Output, batch: Batch) -> Tensor:
-    """Geodesic distance between predicted and ground-truth rotation, radians (finite gradient at 0 and π)."""
-    return geodesic_angle(out["R"], batch["R"])
+    """Geodesic distance between predicted and ground-truth camera rotation, radians (finite gradient at 0 and π)."""
+    return geodesic_angle(batch["R_crop"] @ out["R"], batch["R"])
 
 
 def loss_translation_xy(out: Output, batch: Batch) -> Tensor:

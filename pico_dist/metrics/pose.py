@@ -9,6 +9,9 @@ Per-frame quantities (then the mean over frames):
 
 - ``trans_error_mm   = ‖t_gt − t_pred‖``
 - ``rot_error_deg    = degrees(arccos(clip((min(tr(R_pred R_gtᵀ), 3) − 1) / 2, −1, 1)))``
+- ``rot_error_sym_deg = min over S in G of rot_error(R_pred, R_gt S)``: the same error up to the model's symmetry
+  group G (rotations of the model frame that map ``joint.npy`` onto itself, `pico_dist.geometry.symmetry`; the
+  identity alone for an asymmetric model, when it equals ``rot_error_deg``). Not an official metric.
 - ``add_distance_mm  = mean_i ‖(R_p x_i + t_p) − (R_g x_i + t_g)‖``; ADD(10%) passes when ``< 0.1·diameter``
 - ``adds_distance_mm = mean over ground-truth points of the distance to the nearest predicted point``
 - ``proj2d_distance_px = mean_i ‖π(K, R_p x_i + t_p) − π(K, R_g x_i + t_g)‖``; passes when ``< 5 px``
@@ -44,6 +47,7 @@ __all__ = [
     "proj2d_distance_px",
     "proj2d_pass",
     "rot_error_deg",
+    "rot_error_sym_deg",
     "spearman",
     "trans_error_mm",
     "xy_error_mm",
@@ -51,7 +55,16 @@ __all__ = [
 ]
 
 #: Keys of `PoseMetrics.per_frame`, in CSV column order.
-PER_FRAME_KEYS = ("trans_error_mm", "rot_error_deg", "add_mm", "adds_mm", "proj2d_px", "xy_error_mm", "z_error_mm")
+PER_FRAME_KEYS = (
+    "trans_error_mm",
+    "rot_error_deg",
+    "rot_error_sym_deg",
+    "add_mm",
+    "adds_mm",
+    "proj2d_px",
+    "xy_error_mm",
+    "z_error_mm",
+)
 
 ADD_FRACTION = 0.1
 PROJ2D_THRESHOLD_PX = 5.0
@@ -115,6 +128,18 @@ def rot_error_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
     trace = np.sum(R_pred * R_gt, axis=(-2, -1))  # tr(A Bᵀ) = Σ_ij A_ij B_ij
     cos = np.clip((np.minimum(trace, 3.0) - 1.0) / 2.0, -1.0, 1.0)
     return np.degrees(np.arccos(cos))
+
+
+def rot_error_sym_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: np.ndarray | None = None) -> np.ndarray:
+    """Symmetry-aware rotation error: R_pred, R_gt (N,3,3), symmetries (G,3,3) model-frame rotations (the
+    identity among them) -> (N,) degrees, ``min_S rot_error_deg(R_pred, R_gt S)``. ``None``: the identity alone."""
+    R_pred = _check_tail("R_pred", R_pred, (3, 3))
+    R_gt = _check_tail("R_gt", R_gt, (3, 3))
+    if symmetries is None:
+        return rot_error_deg(R_pred, R_gt)
+    G = _check_tail("symmetries", symmetries, (3, 3)).reshape(-1, 3, 3)
+    equivalent = R_gt[..., None, :, :] @ G  # (N,G,3,3): the ground truth turned by each symmetry
+    return rot_error_deg(R_pred[..., None, :, :], equivalent).min(axis=-1)
 
 
 def add_distance_mm(
@@ -314,6 +339,7 @@ class PoseMetrics:
 
     trans_error_mm: float
     rot_error_deg: float
+    rot_error_sym_deg: float
     add_10: float
     add_mean_mm: float
     adds_10: float
@@ -360,14 +386,20 @@ def _check_pose_batch(name: str, P: np.ndarray) -> np.ndarray:
 
 
 def pose_metrics(
-    P_pred: np.ndarray, P_gt: np.ndarray, model_points: np.ndarray, diameter_mm: float, K: np.ndarray
+    P_pred: np.ndarray,
+    P_gt: np.ndarray,
+    model_points: np.ndarray,
+    diameter_mm: float,
+    K: np.ndarray,
+    symmetries: np.ndarray | None = None,
 ) -> PoseMetrics:
-    """All official metrics for N frames.
+    """All official metrics for N frames, and the symmetry-aware rotation error.
 
     P_pred, P_gt (N,3,4) [R|t] poses, t in mm; model_points (M,3) mm; diameter_mm the model diameter (ADD
-    threshold 0.1·diameter); K (3,3) or (N,3,3) px. R_gt must be a rotation (`pico_dist.geometry.so3` with
-    atol 1e-3: max|RᵀR − I| < 1e-3, det > 0); R_pred need only be finite. Raises ValueError naming the
-    problem for any malformed input.
+    threshold 0.1·diameter); K (3,3) or (N,3,3) px; symmetries (G,3,3) the model's symmetry group for
+    ``rot_error_sym_deg`` (None: the identity alone; `SurgRIPESplit.symmetries` finds it from joint.npy).
+    R_gt must be a rotation (`pico_dist.geometry.so3` with atol 1e-3: max|RᵀR − I| < 1e-3, det > 0); R_pred
+    need only be finite. Raises ValueError naming the problem for any malformed input.
     """
     P_pred = _check_pose_batch("P_pred", P_pred)
     P_gt = _check_pose_batch("P_gt", P_gt)
@@ -409,6 +441,7 @@ def pose_metrics(
     per = {
         "trans_error_mm": trans_error_mm(t_pred, t_gt),
         "rot_error_deg": rot_error_deg(R_pred, R_gt),
+        "rot_error_sym_deg": rot_error_sym_deg(R_pred, R_gt, symmetries),
         "add_mm": add_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
         "adds_mm": adds_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
         "proj2d_px": proj2d_distance_px(R_pred, t_pred, R_gt, t_gt, pts, K),
@@ -424,6 +457,7 @@ def pose_metrics(
     return PoseMetrics(
         trans_error_mm=float(per["trans_error_mm"].mean()),
         rot_error_deg=float(per["rot_error_deg"].mean()),
+        rot_error_sym_deg=float(per["rot_error_sym_deg"].mean()),
         add_10=float(passes["add_10"].mean()),
         add_mean_mm=float(per["add_mm"].mean()),
         adds_10=float(passes["adds_10"].mean()),

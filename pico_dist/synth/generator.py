@@ -11,15 +11,16 @@
 Every frame draws from its own generator ``default_rng(SeedSequence([seed, crc32(tool), crc32(split), i]))``,
 so the output is byte-identical for a seed whatever the number of workers.
 
-Scene: the joint's origin at z 55-190 mm, fully inside the image, covering >= 300 px; the shaft (8 mm,
-360 mm) runs from the wrist to an image border (it comes from a trocar beside the camera); the joint's
-rotation is ``R_shaft @ Rz(roll) @ Rx(pitch) @ Ry(yaw)`` with pitch, yaw in ±70° and any roll. TEST_OCC adds
+Scene: the joint fully inside the image, covering >= 300 px; the shaft (8 mm, 360 mm) runs from the wrist to
+an image border (it comes from a trocar beside the camera); the pose follows a prior (`pico_dist.synth.poses`:
+``surgripe``, a fixed port as in the challenge, by default; or ``wide``). TEST_OCC adds
 one occluder in front of the joint (another instrument's shaft, a tissue flap or a blood pool) so that
 40-80 % of the joint's pixels stay visible (visible = mask pixels / pixels of the joint rendered alone).
 """
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import time
 import zlib
@@ -34,19 +35,19 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from pico_dist.constants import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, SPLITS, official_K
+from pico_dist.constants import SPLITS, official_K
 from pico_dist.synth.instrument import (
     MAT_CLEVIS,
     MAT_COLLAR,
     MAT_JAW,
     MAT_PIN,
     MAT_SHAFT,
-    SHAFT_LENGTH_MM,
     SUPPORTED_TOOLS,
     InstrumentModel,
     build_instrument,
     cylinder_mesh,
 )
+from pico_dist.synth.poses import POSE_PRIORS, SIZE, PoseRejected, frame_from_z, prior_ranges, sample_pose
 from pico_dist.synth.render import (
     Light,
     Material,
@@ -61,16 +62,12 @@ from pico_dist.synth.render import (
     tone_map,
 )
 
-SIZE = (IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX)  # (W, H) px
 DEFAULT_COUNTS: Mapping[str, int] = MappingProxyType({"TRAIN": 20, "TEST": 8, "TEST_OCC": 8})
 OCCLUDED_SPLITS = frozenset({"TEST_OCC"})
 
-Z_RANGE_MM = (55.0, 190.0)
-MAX_ARTICULATION_DEG = 70.0
 MIN_JOINT_PX = 300
 MIN_UNOCCLUDED_VISIBLE = 0.97  # the own shaft may hide at most 3 % of the joint
 VISIBLE_RANGE_OCC = (0.42, 0.78)  # TEST_OCC: visible fraction (strictly inside the promised 0.4-0.8)
-IMAGE_MARGIN_PX = 2
 
 OBJ_JOINT, OBJ_SHAFT, OBJ_OCCLUDER = 0, 1, 2
 MAT_OCCLUDER = 5
@@ -104,87 +101,6 @@ def frame_rng(seed: int, tool: str, split: str, index: int) -> np.random.Generat
     if seed < 0 or index < 0:
         raise ValueError(f"seed and index must be >= 0, got seed={seed}, index={index}")
     return np.random.default_rng(np.random.SeedSequence([int(seed), _crc(tool), _crc(split), int(index)]))
-
-
-# ------------------------------------------------------------------------------------------------- poses
-
-
-def rot_x(a: float) -> np.ndarray:
-    """Rotation (3,3) about x by ``a`` rad."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    """Rotation (3,3) about y by ``a`` rad."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    """Rotation (3,3) about z by ``a`` rad."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def frame_from_z(d: np.ndarray) -> np.ndarray:
-    """A rotation (3,3) whose third column is the unit vector ``d`` (3,)."""
-    d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
-    helper = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(helper, d)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(d, x), d], axis=1)
-
-
-def articulation(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Wrist articulation (3,3) in the shaft frame: ``Rz(roll) @ Rx(pitch) @ Ry(yaw)`` (rad)."""
-    return rot_z(roll) @ rot_x(pitch) @ rot_y(yaw)
-
-
-def _project(K: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Camera points X (N,3) mm -> pixels (N,2)."""
-    x = X @ K.T
-    return x[:, :2] / x[:, 2:3]
-
-
-def _inside(uv: np.ndarray, margin: float) -> np.ndarray:
-    W, H = SIZE
-    return (uv[:, 0] >= margin) & (uv[:, 0] <= W - 1 - margin) & (uv[:, 1] >= margin) & (uv[:, 1] <= H - 1 - margin)
-
-
-class PoseRejected(Exception):
-    """A sampled pose violates a constraint of `sample_pose`; draw another one."""
-
-
-def sample_pose(
-    rng: np.random.Generator, K: np.ndarray, inst: InstrumentModel
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One candidate laparoscopic pose: (R_joint (3,3), t_mm (3,), R_shaft (3,3)), or raises PoseRejected.
-
-    t: origin at z in `Z_RANGE_MM`, projected inside the central 76 % of the image. The shaft's proximal
-    direction has an image-plane part in any direction and a z part in [-0.7, 0.25] (mostly coming from
-    the camera side); it must leave the image (its far end, or where it reaches z = 25 mm, projects outside).
-    The joint's vertices must all project inside the image.
-    """
-    W, H = SIZE
-    z = rng.uniform(*Z_RANGE_MM)
-    u, v = rng.uniform(0.12 * W, 0.88 * W), rng.uniform(0.12 * H, 0.88 * H)
-    t = z * np.linalg.solve(K, np.array([u, v, 1.0]))
-    phi = rng.uniform(0.0, 2.0 * np.pi)
-    e = rng.uniform(-0.7, 0.25)
-    prox = np.array([np.sqrt(1 - e * e) * np.cos(phi), np.sqrt(1 - e * e) * np.sin(phi), e])
-    length = SHAFT_LENGTH_MM if e >= 0 else min(SHAFT_LENGTH_MM, (t[2] - 25.0) / -e)
-    end = t + length * prox
-    if _inside(_project(K, end[None]), -40.0)[0]:
-        raise PoseRejected("shaft ends inside the image")
-    R_shaft = frame_from_z(-prox)
-    lim = np.radians(MAX_ARTICULATION_DEG)
-    R_art = articulation(rng.uniform(0, 2 * np.pi), rng.uniform(-lim, lim), rng.uniform(-lim, lim))
-    R = R_shaft @ R_art
-    verts = inst.joint_mesh.vertices @ R.T + t
-    if not _inside(_project(K, verts), IMAGE_MARGIN_PX).all():
-        raise PoseRejected("joint leaves the image")
-    return R, t, R_shaft
 
 
 # --------------------------------------------------------------------------------------------- materials
@@ -368,8 +284,10 @@ def _blob_appearance(rng: np.random.Generator, kind: str, shape: tuple[int, int]
     return np.clip(tex, 0.0, None).astype(np.float32)
 
 
-def render_frame(tool: str, split: str, index: int, seed: int, max_tries: int = 500) -> Frame:
-    """Render frame ``index`` of ``tool``/``split`` (deterministic in (seed, tool, split, index)).
+def render_frame(
+    tool: str, split: str, index: int, seed: int, max_tries: int = 500, pose_prior: str = "surgripe"
+) -> Frame:
+    """Render frame ``index`` of ``tool``/``split`` (deterministic in (seed, tool, split, index, pose_prior)).
 
     Raises ValueError for an unknown tool or split, RuntimeError when no valid pose is found.
     """
@@ -381,7 +299,7 @@ def render_frame(tool: str, split: str, index: int, seed: int, max_tries: int = 
     occluded = split in OCCLUDED_SPLITS
     for attempt in range(max_tries):
         try:
-            R, t, R_shaft = sample_pose(rng, K, inst)
+            R, t, R_shaft = sample_pose(rng, K, inst, pose_prior)
         except PoseRejected:
             continue
         joint_buf = rasterize(inst.joint_mesh.transformed(R, t), K, SIZE, OBJ_JOINT)
@@ -537,10 +455,20 @@ def _prepare_split(split_dir: Path, n: int, inst: InstrumentModel, K: np.ndarray
     np.save(split_dir / "joint.npy", inst.joint_points.astype(np.float64))
 
 
-def _job(args: tuple[str, str, str, int, int]) -> tuple[str, str, int, dict]:
+def write_synth_info(out: Path, tools: Sequence[str], counts: Mapping[str, int], seed: int, prior: str) -> Path:
+    """``<out>/synth.json``: how the data set was generated (seed, tools, counts, the pose prior's ranges)."""
+    info = {"generator": "pico_dist.synth", "seed": int(seed), "tools": list(tools), "counts": dict(counts)}
+    info["pose_prior"] = prior_ranges(prior)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "synth.json"
+    path.write_text(json.dumps(info, indent=1))
+    return path
+
+
+def _job(args: tuple[str, str, str, int, int, str]) -> tuple[str, str, int, dict]:
     """Worker: render and write one frame (module-level, so spawn-safe)."""
-    out, tool, split, index, seed = args
-    frame = render_frame(tool, split, index, seed)
+    out, tool, split, index, seed, prior = args
+    frame = render_frame(tool, split, index, seed, pose_prior=prior)
     write_frame(Path(out) / tool / split, index, frame)
     return tool, split, index, frame.info
 
@@ -556,11 +484,14 @@ def generate_dataset(
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
+    pose_prior: str = "surgripe",
 ) -> Path:
     """Write a synthetic data set in the SurgRIPE layout under ``out``; returns ``Path(out)``.
 
-    counts maps split name (TRAIN, TEST, TEST_OCC) to the number of frames. The files are byte-identical
-    for the same seed whatever ``workers`` (frames render in a spawn Pool when ``workers > 1``).
+    counts maps split name (TRAIN, TEST, TEST_OCC) to the number of frames; pose_prior is 'surgripe' or 'wide'
+    (`pico_dist.synth.poses`). The files are byte-identical for the same seed whatever ``workers`` (frames
+    render in a spawn Pool when ``workers > 1``). ``<out>/synth.json`` records the seed, counts and the prior's
+    ranges (the reader ignores it).
     """
     out = Path(out)
     for tool in tools:
@@ -575,7 +506,9 @@ def generate_dataset(
         raise ValueError(f"seed must be >= 0, got {seed}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    jobs: list[tuple[str, str, str, int, int]] = []
+    if pose_prior not in POSE_PRIORS:
+        raise ValueError(f"unknown pose prior {pose_prior!r}; choose one of {list(POSE_PRIORS)}")
+    jobs: list[tuple[str, str, str, int, int, str]] = []
     for tool in tools:
         inst, K = build_instrument(tool), official_K(tool)
         for split in SPLITS:
@@ -583,7 +516,8 @@ def generate_dataset(
                 continue
             n = int(counts[split])
             _prepare_split(out / tool / split, n, inst, K)
-            jobs += [(str(out), tool, split, i, int(seed)) for i in range(n)]
+            jobs += [(str(out), tool, split, i, int(seed), pose_prior) for i in range(n)]
+    write_synth_info(out, tools, counts, seed, pose_prior)
     bar = tqdm(total=len(jobs), disable=not progress, desc="synth", unit="frame")
     t0 = time.perf_counter()
     if workers == 1 or len(jobs) <= 1:

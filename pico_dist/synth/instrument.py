@@ -12,8 +12,12 @@ Shaft frame (mm): the same origin, ``+z`` distal; the shaft occupies ``z < 0`` (
 tube of 8 mm diameter). At zero articulation the joint frame equals the shaft frame; a pose is
 ``R_joint = R_shaft @ R_articulation`` about the shared origin.
 
-- LND (large needle driver): broad, flat, straight jaws with ridged (serrated) profile.
-- MBF (Maryland bipolar forceps): slender jaws curved sideways (towards +y).
+- LND (large needle driver): broad, flat, straight jaws; the upper (+x) one thicker and serrated, the lower smooth.
+- MBF (Maryland bipolar forceps): slender jaws curved sideways (towards +y), with different serrations.
+
+Neither joint is symmetric (`JointDesign`): the pivot pin has a head on the +y side only, a cable pulley sits on
+the +x end of the knuckle, a cable guide on the -y prong, and the two jaws differ. Rotating ``joint.npy`` by 30°
+or more about any axis moves its points by at least 0.25 mm on average (`pico_dist.geometry.symmetry`).
 """
 
 from __future__ import annotations
@@ -40,11 +44,11 @@ SUPPORTED_TOOLS = ("LND", "MBF")
 
 @dataclass(frozen=True)
 class JawSpec:
-    """Design of one tool's jaws (design units ≈ mm before the final scaling).
+    """Design of one jaw (design units ≈ mm before the final scaling).
 
-    length jaw length from the pin; width_root/width_tip (y) and thick_root/thick_tip (x, one jaw) the
-    cross-section; curve sideways (+y) offset of the tip; opening_deg full angle between the jaws;
-    ridges number of ridges along each jaw (0 = smooth), ridge_depth their depth.
+    length jaw length from the pin; width_root/width_tip (y) and thick_root/thick_tip (x) the cross-section;
+    curve sideways (+y) offset of the tip; opening_deg full angle between the two jaws; ridges number of
+    serration ridges along the jaw (0 = smooth), ridge_depth their depth.
     """
 
     length: float
@@ -58,9 +62,53 @@ class JawSpec:
     ridge_depth: float
 
 
-JAW_SPECS: dict[str, JawSpec] = {
-    "LND": JawSpec(9.5, 3.3, 2.3, 1.35, 0.85, 0.0, 8.0, 16, 0.12),
-    "MBF": JawSpec(12.5, 1.9, 0.9, 1.05, 0.55, 2.2, 14.0, 22, 0.06),
+@dataclass(frozen=True)
+class JointDesign:
+    """The asymmetric parts of one tool's joint (design units ≈ mm), which real instruments have too.
+
+    upper / lower: the jaw on the +x / -x side (different serrations and thickness, as on real needle drivers and
+    Maryland forceps); pin_head_radius/pin_head_thick: the head of the pivot pin, on the +y side of the clevis only
+    (the -y end is flush); pulley_radius/pulley_thick: the cable pulley on the +x end of the wrist knuckle
+    (larger than the knuckle); guide: a cable guide (a block) on the outer face of the -y clevis prong; half_x: half
+    the clevis thickness along x (the fork is flatter than it is wide, so no rotation about z maps it onto itself).
+    """
+
+    upper: JawSpec
+    lower: JawSpec
+    pin_head_radius: float
+    pin_head_thick: float
+    pulley_radius: float
+    pulley_thick: float
+    guide: tuple[tuple[float, float, float], tuple[float, float, float]]
+    half_x: float = 1.7
+
+
+_MBF_UPPER_JAW = JawSpec(12.5, 1.9, 0.9, 1.05, 0.55, 2.2, 20.0, 22, 0.06)
+
+JOINT_DESIGNS: dict[str, JointDesign] = {
+    # LND: straight flat jaws; the upper one thicker with coarse ridges and opened further, the lower one thinner
+    # and smooth.
+    "LND": JointDesign(
+        upper=JawSpec(9.5, 3.8, 2.8, 1.9, 1.1, 0.0, 14.0, 16, 0.15),
+        lower=JawSpec(7.0, 3.8, 3.0, 0.9, 0.6, 0.0, 4.0, 0, 0.0),
+        pin_head_radius=2.2,
+        pin_head_thick=1.1,
+        pulley_radius=2.7,
+        pulley_thick=1.4,
+        guide=((-1.8, -3.4, 0.2), (0.8, -2.5, 3.6)),
+        half_x=1.4,
+    ),
+    # MBF: slender jaws curved towards +y; fine ridges on the upper jaw, coarser and fewer on the thinner lower one.
+    "MBF": JointDesign(
+        upper=_MBF_UPPER_JAW,
+        lower=JawSpec(9.5, 1.9, 1.1, 0.75, 0.45, 1.3, 6.0, 9, 0.1),
+        pin_head_radius=2.2,
+        pin_head_thick=1.1,
+        pulley_radius=2.7,
+        pulley_thick=1.4,
+        guide=((-1.8, -3.4, 0.2), (0.8, -2.5, 3.6)),
+        half_x=1.4,
+    ),
 }
 
 
@@ -68,7 +116,8 @@ JAW_SPECS: dict[str, JawSpec] = {
 class InstrumentModel:
     """One procedural instrument.
 
-    joint (trimesh, model frame mm), joint_mesh / shaft_mesh (render meshes, model / shaft frame mm, with
+    joint (trimesh, model frame mm: the outer surface, a watertight union of the parts), joint_mesh /
+    shaft_mesh (render meshes, model / shaft frame mm, with
     per-face materials `MAT_*`), joint_points (N,3) float64 mm sampled on the joint surface (joint.npy),
     diameter_mm bbox diagonal of joint_points, scale the factor applied to the design units.
     """
@@ -179,23 +228,30 @@ def _jaw(spec: JawSpec, z_pin: float, side: int) -> trimesh.Trimesh:
 
 def _joint_parts(tool: str) -> list[tuple[trimesh.Trimesh, int]]:
     """(part, material) pairs of the unscaled joint of ``tool``."""
-    if tool not in JAW_SPECS:
+    if tool not in JOINT_DESIGNS:
         raise ValueError(f"no procedural instrument for tool {tool!r}; supported: {list(SUPPORTED_TOOLS)}")
-    spec = JAW_SPECS[tool]
-    r_knuckle, half_w, prong_t = 2.4, 2.5, 0.8
+    design = JOINT_DESIGNS[tool]
+    r_knuckle, half_w, prong_t, hx = 2.4, 2.5, 0.8, design.half_x
     z_pin = 4.2 if tool == "LND" else 4.6
     parts: list[tuple[trimesh.Trimesh, int]] = [
-        (_cylinder(r_knuckle, 2 * half_w, "x", (0.0, 0.0, 0.0)), MAT_CLEVIS),
-        (_box((-2.1, -half_w, 0.0), (2.1, half_w, 1.6)), MAT_CLEVIS),
+        (_cylinder(r_knuckle, 2 * hx + 0.8, "x", (0.0, 0.0, 0.0)), MAT_CLEVIS),
+        (_box((-hx, -half_w, 0.0), (hx, half_w, 1.6)), MAT_CLEVIS),
     ]
     for side in (-1.0, 1.0):  # the two prongs of the clevis fork, with round ends around the pin
         y0, y1 = sorted((side * (half_w - prong_t), side * half_w))
-        parts.append((_box((-2.1, y0, 0.8), (2.1, y1, z_pin)), MAT_CLEVIS))
-        parts.append((_cylinder(2.1, y1 - y0, "y", (0.0, (y0 + y1) / 2, z_pin)), MAT_CLEVIS))
-    parts.append((_cylinder(0.75, 2 * half_w + 0.5, "y", (0.0, 0.0, z_pin)), MAT_PIN))
+        parts.append((_box((-hx, y0, 0.8), (hx, y1, z_pin)), MAT_CLEVIS))
+        parts.append((_cylinder(hx, y1 - y0, "y", (0.0, (y0 + y1) / 2, z_pin)), MAT_CLEVIS))
+    # pivot pin: flush on the -y side, a head on the +y side
+    parts.append((_cylinder(0.75, 2 * half_w, "y", (0.0, 0.0, z_pin)), MAT_PIN))
+    head_y = half_w + design.pin_head_thick / 2
+    parts.append((_cylinder(design.pin_head_radius, design.pin_head_thick, "y", (0.0, head_y, z_pin)), MAT_PIN))
+    # cable pulley on the +x end of the knuckle, and a cable guide on the -y prong
+    pulley_x = hx + 0.4 - design.pulley_thick / 2
+    parts.append((_cylinder(design.pulley_radius, design.pulley_thick, "x", (pulley_x, 0.0, 0.0)), MAT_PIN))
+    parts.append((_box(*design.guide), MAT_CLEVIS))
     hub_w = 2 * (half_w - prong_t) - 0.1
     parts.append((_cylinder(1.5, hub_w, "y", (0.0, 0.0, z_pin)), MAT_JAW))
-    parts += [(_jaw(spec, z_pin, side), MAT_JAW) for side in (1, -1)]
+    parts += [(_jaw(design.upper, z_pin, 1), MAT_JAW), (_jaw(design.lower, z_pin, -1), MAT_JAW)]
     return parts
 
 
@@ -241,18 +297,22 @@ def build_instrument(tool: str, n_points: int = JOINT_POINTS) -> InstrumentModel
     Raises ValueError for an unknown tool.
     """
     parts = _joint_parts(tool)
-    joint = trimesh.util.concatenate([p for p, _ in parts])
+    # The render mesh keeps the parts (and their materials; the z-buffer hides inner faces); the joint's points
+    # lie on the outer surface only: the boolean union of the parts (manifold3d).
+    render = trimesh.util.concatenate([p for p, _ in parts])
     materials = np.concatenate([np.full(len(p.faces), m, dtype=np.int64) for p, m in parts])
+    joint = trimesh.boolean.union([p for p, _ in parts], engine="manifold")
     rng = np.random.default_rng(np.random.SeedSequence([_tool_seed(tool), 1]))
     points = sample_surface(joint, n_points, rng)
     scale = OFFICIAL_DIAMETER_MM[tool] / bbox_diameter(points)
     joint.apply_scale(scale)
+    render.apply_scale(scale)
     points = points * scale
     gap = float(-joint.vertices[:, 2].min()) + 0.3
     return InstrumentModel(
         tool=tool,
         joint=joint,
-        joint_mesh=Mesh.from_trimesh(joint, materials),
+        joint_mesh=Mesh.from_trimesh(render, materials),
         shaft_mesh=_shaft(gap),
         joint_points=points,
         diameter_mm=bbox_diameter(points),

@@ -44,6 +44,7 @@ class DataSection:
     margin_px: float = 30.0
     square: bool = False
     scale_invariant_z: bool = False
+    allocentric: bool = False  # rotation relative to the crop's viewing ray (off in the paper)
     n_model_points: int = 1024
     num_workers: int = 2
     cache_dir: str | None = None  # pseudo-depth cache; default $PICO_CACHE_DIR or ~/.cache/pico_dist
@@ -51,7 +52,7 @@ class DataSection:
 
     def dataset_config(self) -> DatasetConfig:
         return DatasetConfig(
-            crop=CropConfig(self.image_size, self.margin_px, self.square, self.scale_invariant_z),
+            crop=CropConfig(self.image_size, self.margin_px, self.square, self.scale_invariant_z, self.allocentric),
             augment=AugmentConfig(**asdict(self.augment)),
             pseudo_depth=PseudoDepthParams(),
             n_model_points=self.n_model_points,

@@ -19,7 +19,7 @@ from pico_dist.data.crop import BoxSource, mask_box_source
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.rotations import project_to_so3
-from pico_dist.losses.terms import predicted_translation
+from pico_dist.losses.terms import predicted_pose
 from pico_dist.metrics import PoseMetrics, pose_metrics
 from pico_dist.models import PICO
 from pico_dist.reports.plots import error_decomposition_plot
@@ -56,8 +56,7 @@ def predict_poses(
     for batch in tqdm(loader, desc=f"predict {dataset.split.tool}/{dataset.split.split}", disable=not progress):
         batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
         out = {k: v.float() for k, v in model.forward_pose(batch["image"]).items()}
-        t = predicted_translation(out, batch)
-        poses.append(torch.cat([out["R"], t.unsqueeze(-1)], -1).double().cpu())
+        poses.append(predicted_pose(out, batch).double().cpu())
         names += list(batch["name"])
     return names, torch.cat(poses).numpy()
 
@@ -110,7 +109,15 @@ class EvalReport:
 
     def against_baseline(self) -> dict[str, dict[str, list[str]]]:
         """Per split: the metrics on which this model is better / worse than the mean-pose baseline."""
-        lower = ("trans_error_mm", "rot_error_deg", "add_mean_mm", "adds_mean_mm", "xy_error_mm", "z_error_mm")
+        lower = (
+            "trans_error_mm",
+            "rot_error_deg",
+            "rot_error_sym_deg",
+            "add_mean_mm",
+            "adds_mean_mm",
+            "xy_error_mm",
+            "z_error_mm",
+        )
         higher = ("add_10", "adds_10", "proj2d_5px", "cmd5")
         out = {}
         for s in self.splits:
@@ -154,9 +161,10 @@ def evaluate_model(
         )
         names, P_pred = predict_poses(model, ds, cfg.eval.batch_size, device)
         P_gt = np.stack([split.pose(i) for i in range(len(split))])
-        ours = pose_metrics(P_pred, P_gt, split.model_points, split.diameter_mm, split.K)
+        G = split.symmetries
+        ours = pose_metrics(P_pred, P_gt, split.model_points, split.diameter_mm, split.K, G)
         base = pose_metrics(
-            np.broadcast_to(baseline_pose, P_gt.shape).copy(), P_gt, split.model_points, split.diameter_mm, split.K
+            np.broadcast_to(baseline_pose, P_gt.shape).copy(), P_gt, split.model_points, split.diameter_mm, split.K, G
         )
         rows = results_table(tool, name, ours, base)
         md, csv = write_table(rows, out_dir / f"results_{tool}_{name}")

@@ -27,7 +27,7 @@ from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.losses import LossConfig, compute_losses, per_sample_losses
-from pico_dist.losses.terms import predicted_translation
+from pico_dist.losses.terms import predicted_pose
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -112,12 +112,6 @@ def build_scheduler(optimizer: torch.optim.Optimizer, cfg: JobConfig) -> torch.o
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def predicted_pose(out: dict, batch: dict) -> torch.Tensor:
-    """Camera pose P_pred (B,3,4) mm from the network's R, xy and z and the batch's crop boxes."""
-    out = {k: v.float() for k, v in out.items()}
-    return torch.cat([out["R"], predicted_translation(out, batch).unsqueeze(-1)], dim=-1)
-
-
 # ---------------------------------------------------------------- one step, one epoch, one validation
 
 
@@ -181,7 +175,7 @@ def validate(model, loader, loss_cfg: LossConfig, accelerator: Accelerator, spli
     for batch in loader:
         out = model(batch["image"], decoder=loss_cfg.needs_decoder)
         record = {f"loss/{k}": v for k, v in per_sample_losses(out, batch, loss_cfg).items()}
-        record["P_pred"] = predicted_pose(out, batch)
+        record["P_pred"] = predicted_pose({k: v.float() for k, v in out.items()}, batch)
         record["P_gt"] = batch["pose"]
         for k, v in accelerator.gather_for_metrics(record).items():
             parts[k].append(v.float().cpu())
@@ -194,6 +188,7 @@ def validate(model, loader, loss_cfg: LossConfig, accelerator: Accelerator, spli
         loader.dataset.model_points.double().numpy(),
         split.diameter_mm,
         split.K,
+        split.symmetries,
     )
     logs.update({f"val/{k}": v for k, v in metrics.as_dict().items()})
     return logs
