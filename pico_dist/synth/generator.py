@@ -284,6 +284,41 @@ def _blob_appearance(rng: np.random.Generator, kind: str, shape: tuple[int, int]
     return np.clip(tex, 0.0, None).astype(np.float32)
 
 
+@dataclass
+class ScenePose:
+    """An accepted pose: R (3,3), t (3,) mm, R_shaft (3,3), the joint's and shaft's rasters, ``visible`` (M,) bool
+    per joint pixel (not hidden by the shaft) and the number of rejected draws before it."""
+
+    R: np.ndarray
+    t: np.ndarray
+    R_shaft: np.ndarray
+    joint_buf: RasterBuffer
+    shaft_buf: RasterBuffer
+    visible: np.ndarray
+    rejected: int
+
+
+def accept_pose(
+    rng: np.random.Generator, inst: InstrumentModel, K: np.ndarray, pose_prior: str, max_tries: int = 500
+) -> ScenePose | None:
+    """Draw poses of ``pose_prior`` until one shows the joint on at least `MIN_JOINT_PX` pixels, at most 3 % of
+    them hidden by its own shaft; None after ``max_tries`` draws."""
+    for attempt in range(max_tries):
+        try:
+            R, t, R_shaft = sample_pose(rng, K, inst, pose_prior)
+        except PoseRejected:
+            continue
+        joint_buf = rasterize(inst.joint_mesh.transformed(R, t), K, SIZE, OBJ_JOINT)
+        if joint_buf.count < MIN_JOINT_PX:
+            continue
+        shaft_buf = rasterize(inst.shaft_mesh.transformed(R_shaft, t), K, SIZE, OBJ_SHAFT)
+        # visible (n_alone,) bool per joint pixel; ties go to the joint, as in `composite`
+        visible = joint_buf.px_depth <= shaft_buf.depth_at(joint_buf.px_index)
+        if np.count_nonzero(visible) >= MIN_UNOCCLUDED_VISIBLE * joint_buf.count:
+            return ScenePose(R, t, R_shaft, joint_buf, shaft_buf, visible, attempt)
+    return None
+
+
 def render_frame(
     tool: str, split: str, index: int, seed: int, max_tries: int = 500, pose_prior: str = "surgripe"
 ) -> Frame:
@@ -297,21 +332,14 @@ def render_frame(
     K = official_K(tool)
     rng = frame_rng(seed, tool, split, index)
     occluded = split in OCCLUDED_SPLITS
-    for attempt in range(max_tries):
-        try:
-            R, t, R_shaft = sample_pose(rng, K, inst, pose_prior)
-        except PoseRejected:
-            continue
-        joint_buf = rasterize(inst.joint_mesh.transformed(R, t), K, SIZE, OBJ_JOINT)
-        n_alone = joint_buf.count
-        if n_alone < MIN_JOINT_PX:
-            continue
-        shaft_buf = rasterize(inst.shaft_mesh.transformed(R_shaft, t), K, SIZE, OBJ_SHAFT)
-        # visible (n_alone,) bool per joint pixel; ties go to the joint, as in `composite`
-        visible = joint_buf.px_depth <= shaft_buf.depth_at(joint_buf.px_index)
-        if np.count_nonzero(visible) < MIN_UNOCCLUDED_VISIBLE * n_alone:
-            continue
-        buffers, blob = [joint_buf, shaft_buf], None
+    rejected = 0
+    while rejected < max_tries:
+        pose = accept_pose(rng, inst, K, pose_prior, max_tries - rejected)
+        if pose is None:
+            break
+        rejected += pose.rejected + 1
+        joint_buf, visible, n_alone = pose.joint_buf, pose.visible, pose.joint_buf.count
+        buffers, blob, kind = [joint_buf, pose.shaft_buf], None, None
         if occluded:
             occ = _place_occluder(rng, K, joint_buf, visible, n_alone)
             if occ is None:
@@ -319,16 +347,13 @@ def render_frame(
             kind, occ_buf, blob, visible = occ
             if occ_buf is not None:
                 buffers.append(occ_buf)
-        else:
-            kind = None
-        scene = composite(buffers)
         info = {
             "visible_fraction": float(np.count_nonzero(visible) / n_alone),
             "occluder": kind,
-            "rejected": attempt,
+            "rejected": rejected - 1,
             "joint_px": int(n_alone),
         }
-        return _finish(rng, tool, K, R, t, joint_buf, scene, visible, kind, blob, info)
+        return _finish(rng, tool, K, pose.R, pose.t, joint_buf, composite(buffers), visible, kind, blob, info)
     raise RuntimeError(f"no valid pose for {tool}/{split}/{index} after {max_tries} tries")
 
 

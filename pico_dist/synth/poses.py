@@ -37,8 +37,8 @@ SURGRIPE_ENTRY: Mapping[str, tuple[float, float, float]] = MappingProxyType(
     {
         # nominal proximal shaft direction in the camera frame (x right, y down, z forward): towards the image
         # side the shaft enters from, and towards the camera (the trocar is beside the endoscope)
-        "LND": (0.62, 0.42, -0.66),
-        "MBF": (-0.62, 0.42, -0.66),
+        "LND": (0.75, 0.5, -0.3),
+        "MBF": (-0.75, 0.5, -0.3),
     }
 )
 SURGRIPE_CONE_DEG = 20.0
