@@ -38,7 +38,10 @@ def _synth(args: argparse.Namespace) -> int:
     try:
         from pico_dist.synth.generator import generate_dataset
     except ModuleNotFoundError as e:  # trimesh / manifold3d: the synth extra
-        raise OSError(f"pico-dist synth needs the synth extra ({e.name} is missing): pip install 'pico_dist[synth]'") from e
+        missing = e.name
+        raise OSError(
+            f"pico-dist synth needs the synth extra ({missing} is missing): pip install 'pico_dist[synth]'"
+        ) from e
 
     counts = {"TRAIN": args.train, "TEST": args.test, "TEST_OCC": args.test_occ}
     out = generate_dataset(
