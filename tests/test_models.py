@@ -8,8 +8,9 @@ import urllib.error
 import pytest
 import torch
 import torchvision
+from helpers import random_rotations
 
-from pico_dist.geometry import is_rotation
+from pico_dist.geometry import geodesic_angle, is_rotation
 from pico_dist.models import PICO, count_flops, count_parameters
 from pico_dist.models.encoder import WeightsUnavailable, imagenet_weights_path
 
@@ -116,3 +117,17 @@ def test_decoder_free_path_is_cheaper() -> None:
     assert 0 < pose < full
     n_pose = count_parameters(model.encoder) + count_parameters(model.pose)
     assert n_pose < count_parameters(model)
+
+
+@pytest.mark.parametrize("rotation", ["9d", "6d"])
+def test_init_rotation_makes_the_untrained_network_predict_that_rotation(rotation: str) -> None:
+    torch.manual_seed(0)
+    R = torch.from_numpy(random_rotations(5, 1)[0]).float()
+    model = PICO("resnet18", rotation=rotation)
+    model.pose.init_rotation(R)
+    out = model.eval().forward_pose(torch.randn(4, 3, 64, 64))
+    err = torch.rad2deg(geodesic_angle(out["R"], R.expand(4, 3, 3)))
+    assert err.max().item() < 5.0
+    # without it, an untrained network's rotation is far from R
+    far = PICO("resnet18", rotation=rotation).eval().forward_pose(torch.randn(4, 3, 64, 64))["R"]
+    assert torch.rad2deg(geodesic_angle(far, R.expand(4, 3, 3))).min().item() > 5.0

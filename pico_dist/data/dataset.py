@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 from torch.utils.data import Dataset
 
 from pico_dist.data.augment import AugmentConfig, jitter_box, photometric, roll_about_optical_axis
@@ -24,7 +25,7 @@ from pico_dist.data.crop import BoxSource, EmptyMaskError, crop_depth, crop_mask
 from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthParams
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.camera import crop_K
-from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation
+from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation, ray_rotation
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -104,6 +105,16 @@ class PICODataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.indices)
+
+    def mean_rotation_target(self) -> np.ndarray:
+        """(3,3) mean (`scipy` chordal mean) of the rotation targets of this dataset's frames, read from the pose
+        files only: the camera rotation, or with allocentric crops the rotation relative to the ray through the
+        joint origin (which the crop centre's ray approximates). Used to initialise the rotation head."""
+        R = np.stack([self.split.pose(i)[:, :3] for i in self.indices])
+        if self.config.crop.allocentric:
+            t = torch.from_numpy(np.stack([self.split.pose(i)[:, 3] for i in self.indices]))
+            R = ray_rotation(t).transpose(-1, -2).numpy() @ R
+        return Rotation.from_matrix(R).mean().as_matrix()
 
     def _rng(self) -> np.random.Generator:
         # Drawn from torch's RNG, which DataLoader seeds per worker and per epoch.

@@ -79,6 +79,18 @@ class PoseBranch(nn.Module):
         self.xy_head = nn.Linear(hidden, 2)
         self.z_head = nn.Linear(hidden, 1)
 
+    @torch.no_grad()
+    def init_rotation(self, R: Tensor, weight_scale: float = 0.1) -> None:
+        """Start the rotation head at rotation R (3,3) for every input: its bias gives R (9d: ``tanh(b) = R / 2``,
+        whose SVD projection is R; 6d: R's first two columns) and its weights are scaled by ``weight_scale``, so
+        that an untrained network predicts R (e.g. the mean training rotation) instead of a random rotation."""
+        R = R.to(self.rot_head.bias.dtype)
+        if self.rotation == "9d":
+            self.rot_head.bias.copy_(torch.atanh(0.5 * R.reshape(-1)))
+        else:
+            self.rot_head.bias.copy_(torch.cat([R[:, 0], R[:, 1]]))
+        self.rot_head.weight.mul_(weight_scale)
+
     def forward(self, f: Tensor) -> dict[str, Tensor]:
         h = F.adaptive_avg_pool2d(self.down(f), self.pooled).flatten(1)
         h = self.shared(h)

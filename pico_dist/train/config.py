@@ -64,6 +64,7 @@ class ModelSection:
     encoder: str = "resnet50"
     encoder_weights: str | None = None  # none | imagenet | <path to a state dict>
     rotation: str = "9d"  # 9d (paper: 9 values + SVD) | 6d
+    rotation_init: str = "random"  # random (paper) | mean: the rotation head starts at the mean training rotation
 
 
 @dataclass
@@ -147,6 +148,7 @@ class JobConfig:
 CHOICES: dict[str, tuple[str, ...]] = {
     "model.encoder": ("resnet18", "resnet34", "resnet50"),
     "model.rotation": ("9d", "6d"),
+    "model.rotation_init": ("random", "mean"),
     "train.lr_schedule": ("none", "cosine", "step"),
     "train.mixed_precision": ("auto", "no", "bf16", "fp16"),
     "train.monitor_mode": ("min", "max"),

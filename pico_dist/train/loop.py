@@ -90,9 +90,16 @@ def build_datasets(cfg: JobConfig) -> tuple[SurgRIPESplit, PICODataset, PICOData
     return split, train_ds, val_ds
 
 
-def build_model(cfg: JobConfig) -> PICO:
+def build_model(cfg: JobConfig, train_ds: PICODataset | None = None) -> PICO:
+    """The network; with ``model.rotation_init=mean`` its rotation head starts at the mean rotation target of
+    ``train_ds`` (camera or allocentric, as the crops say)."""
     m = cfg.model
-    return PICO(m.encoder, m.encoder_weights, m.rotation)
+    model = PICO(m.encoder, m.encoder_weights, m.rotation)
+    if m.rotation_init == "mean":
+        if train_ds is None:
+            raise ValueError("model.rotation_init=mean needs the training set")
+        model.pose.init_rotation(torch.from_numpy(train_ds.mean_rotation_target()).float())
+    return model
 
 
 def build_scheduler(optimizer: torch.optim.Optimizer, cfg: JobConfig) -> torch.optim.lr_scheduler.LambdaLR:
@@ -251,7 +258,7 @@ def train(cfg: JobConfig) -> TrainResult:
     train_loader = DataLoader(train_ds, batch_size=cfg.train.batch_size, sampler=sampler, **loader_kw)
     val_loader = DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False, **loader_kw)
 
-    model = build_model(cfg)
+    model = build_model(cfg, train_ds)
     if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
