@@ -28,9 +28,9 @@ from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.synth.generator import generate_dataset
 from pico_dist.losses import PRESETS, LossConfig, compute_losses
 from pico_dist.models import PICO, count_flops, count_parameters
+from pico_dist.synth.generator import generate_dataset
 
 CONFIGS = {"small": ("resnet18", 128), "paper": ("resnet50", 224)}
 

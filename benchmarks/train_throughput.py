@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import platform
+import socket
 import subprocess
 import sys
 import tempfile
@@ -24,6 +25,13 @@ from _results import write_result
 from pico_dist.synth.generator import generate_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now (no fixed port: runs may overlap)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def run_training(data: Path, out: Path, processes: int, args: argparse.Namespace) -> dict:
@@ -39,7 +47,7 @@ def run_training(data: Path, out: Path, processes: int, args: argparse.Namespace
         "--dynamo_backend",
         "no",
         "--main_process_port",
-        "29541",
+        str(free_port()),
     ]
     if processes > 1:
         launcher.insert(2, "--multi_gpu")
