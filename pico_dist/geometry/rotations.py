@@ -16,15 +16,18 @@ from pico_dist.geometry.so3 import ROTATION_ATOL, is_rotation_array
 def project_to_so3(M: Tensor) -> Tensor:
     """Nearest rotation to ``M`` (...,3,3) in the Frobenius norm, with det +1 (special orthogonal Procrustes).
 
-    ``R = U diag(1, 1, det(U Vᵀ)) Vᵀ`` where ``M = U S Vᵀ``. Returns R (...,3,3).
+    ``R = U diag(1, 1, det(U Vᵀ)) Vᵀ`` where ``M = U S Vᵀ``. Returns R (...,3,3) in M's dtype (at least float32:
+    the SVD and determinant run with autocast off, as bf16 has neither).
     """
     if M.shape[-2:] != (3, 3):
         raise ValueError(f"project_to_so3 expects (...,3,3), got {tuple(M.shape)}")
-    U, _, Vh = torch.linalg.svd(M)
-    det = torch.det(U @ Vh)
-    ones = torch.ones_like(det)
-    D = torch.diag_embed(torch.stack([ones, ones, det], dim=-1))
-    return U @ D @ Vh
+    with torch.autocast(device_type=M.device.type, enabled=False):
+        M = M if M.dtype in (torch.float32, torch.float64) else M.float()
+        U, _, Vh = torch.linalg.svd(M)
+        det = torch.det(U @ Vh)
+        ones = torch.ones_like(det)
+        D = torch.diag_embed(torch.stack([ones, ones, det], dim=-1))
+        return U @ D @ Vh
 
 
 def rotation_6d_to_matrix(d6: Tensor) -> Tensor:

@@ -55,14 +55,22 @@ class TrainResult:
 # ---------------------------------------------------------------- building blocks
 
 
+def resolve_mixed_precision(requested: str, cuda: bool) -> str:
+    """``auto``: bf16 on a GPU that has it, else no. On a CPU, ``bf16`` runs under CPU autocast when the CPU has
+    native bf16 (AVX512-BF16 / AMX; 1.5-2x faster steps here) and is an error otherwise; fp16 is GPU-only."""
+    if requested == "auto":
+        return "bf16" if cuda and torch.cuda.is_bf16_supported() else "no"
+    if not cuda and requested == "fp16":
+        raise ValueError("train.mixed_precision=fp16 needs a GPU; use bf16 (CPUs with AVX512-BF16/AMX) or no")
+    if not cuda and requested == "bf16" and not torch.cpu._is_avx512_bf16_supported():
+        raise ValueError("train.mixed_precision=bf16 on this CPU: it has no native bf16 (AVX512-BF16); use no")
+    return requested
+
+
 def build_accelerator(cfg: JobConfig, loss_cfg: LossConfig) -> Accelerator:
-    """CPU (gloo) when no GPU is present; bf16 on GPUs that have it when mixed_precision=auto."""
+    """CPU (gloo) when no GPU is present; mixed precision as `resolve_mixed_precision` says."""
     cuda = torch.cuda.is_available()
-    mp = cfg.train.mixed_precision
-    if mp == "auto":
-        mp = "bf16" if cuda and torch.cuda.is_bf16_supported() else "no"
-    if not cuda:
-        mp = "no"
+    mp = resolve_mixed_precision(cfg.train.mixed_precision, cuda)
     # Heads that no active term reads get no gradient: DDP must then be told to expect unused parameters.
     active = set(loss_cfg.active)
     seg_used = bool(active & {"seg", "projection", "projection_soft"})
