@@ -102,8 +102,9 @@ class TrainSection:
     lr_gamma: float = 0.1
     warmup_epochs: int = 0
     seed: int = 0
-    mixed_precision: str = "auto"  # auto (bf16 on a GPU that has it, else no) | no | bf16 | fp16
+    mixed_precision: str = "auto"  # auto (bf16 on a GPU that has it, else no) | no | bf16 (GPU; CPU: AVX512-BF16)|fp16
     sync_batchnorm: bool = False  # SyncBatchNorm across ranks (GPU only)
+    channels_last: bool = False  # channels-last memory order (faster convolutions with bf16 on CPUs and GPUs)
     patience: int = 10  # early stop after this many epochs without improvement
     monitor: str = "val/loss"
     monitor_mode: str = "min"  # min | max

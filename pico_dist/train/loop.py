@@ -130,6 +130,13 @@ def build_scheduler(optimizer: torch.optim.Optimizer, cfg: JobConfig) -> torch.o
 # ---------------------------------------------------------------- one step, one epoch, one validation
 
 
+def model_input(batch: dict, channels_last: bool = False) -> torch.Tensor:
+    """The batch's images (B,3,S,S), in channels-last memory order when asked (faster convolutions on CPUs and
+    tensor cores; the values are the same)."""
+    x = batch["image"]
+    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
+
+
 def training_step(
     model: torch.nn.Module,
     batch: dict,
@@ -137,10 +144,11 @@ def training_step(
     loss_cfg: LossConfig,
     accelerator: Accelerator,
     clip_grad_norm: float | None = None,
+    channels_last: bool = False,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Forward, the weighted loss, backward (accumulated), optional clipping, optimiser step."""
     with accelerator.accumulate(model):
-        out = model(batch["image"], decoder=loss_cfg.needs_decoder)
+        out = model(model_input(batch, channels_last), decoder=loss_cfg.needs_decoder)
         total, terms = compute_losses(out, batch, loss_cfg)
         accelerator.backward(total)
         if clip_grad_norm and accelerator.sync_gradients:
@@ -163,7 +171,9 @@ def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobCon
         t0 = time.perf_counter()
         batch = next(it)
         wait_s += time.perf_counter() - t0
-        total, terms = training_step(model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm)
+        total, terms = training_step(
+            model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm, cfg.train.channels_last
+        )
         b = batch["image"].shape[0]
         sums["loss"] += total * b
         for k, v in terms.items():
@@ -183,12 +193,14 @@ def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobCon
 
 
 @torch.no_grad()
-def validate(model, loader, loss_cfg: LossConfig, accelerator: Accelerator, split: SurgRIPESplit) -> dict[str, float]:
+def validate(
+    model, loader, loss_cfg: LossConfig, accelerator: Accelerator, split: SurgRIPESplit, channels_last: bool = False
+) -> dict[str, float]:
     """Per-sample losses and poses gathered across ranks (no duplicates), then the official metrics."""
     model.eval()
     parts: dict[str, list[torch.Tensor]] = defaultdict(list)
     for batch in loader:
-        out = model(batch["image"], decoder=loss_cfg.needs_decoder)
+        out = model(model_input(batch, channels_last), decoder=loss_cfg.needs_decoder)
         record = {f"loss/{k}": v for k, v in per_sample_losses(out, batch, loss_cfg).items()}
         record["P_pred"] = predicted_pose({k: v.float() for k, v in out.items()}, batch)
         record["P_gt"] = batch["pose"]
@@ -269,6 +281,8 @@ def train(cfg: JobConfig) -> TrainResult:
     model = build_model(cfg, train_ds)
     if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    if cfg.train.channels_last:
+        model = model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     scheduler = build_scheduler(optimizer, cfg)  # stepped per epoch, so not prepared
     model, optimizer, train_loader, val_loader = accelerator.prepare(model, optimizer, train_loader, val_loader)
@@ -322,7 +336,7 @@ def train(cfg: JobConfig) -> TrainResult:
         set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
         sampler.set_epoch(epoch)
         logs = train_one_epoch(model, train_loader, optimizer, loss_cfg, accelerator, cfg, epoch)
-        logs.update(validate(model, val_loader, loss_cfg, accelerator, split))
+        logs.update(validate(model, val_loader, loss_cfg, accelerator, split, cfg.train.channels_last))
         logs["lr"] = optimizer.param_groups[0]["lr"]
         scheduler.step()
         if cfg.train.monitor not in logs:
