@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -57,13 +58,17 @@ class TrainResult:
 
 def resolve_mixed_precision(requested: str, cuda: bool) -> str:
     """``auto``: bf16 on a GPU that has it, else no. On a CPU, ``bf16`` runs under CPU autocast when the CPU has
-    native bf16 (AVX512-BF16 / AMX; 1.5-2x faster steps here) and is an error otherwise; fp16 is GPU-only."""
+    native bf16 (AVX512-BF16 / AMX; 1.5-2x faster steps here); a CPU without it trains in fp32, with a warning
+    (the same config then runs anywhere, only slower). fp16 is GPU-only."""
     if requested == "auto":
         return "bf16" if cuda and torch.cuda.is_bf16_supported() else "no"
     if not cuda and requested == "fp16":
         raise ValueError("train.mixed_precision=fp16 needs a GPU; use bf16 (CPUs with AVX512-BF16/AMX) or no")
     if not cuda and requested == "bf16" and not torch.cpu._is_avx512_bf16_supported():
-        raise ValueError("train.mixed_precision=bf16 on this CPU: it has no native bf16 (AVX512-BF16); use no")
+        warnings.warn(
+            "train.mixed_precision=bf16: this CPU has no native bf16 (AVX512-BF16); training in fp32", stacklevel=2
+        )
+        return "no"
     return requested
 
 
