@@ -26,7 +26,7 @@ demo: $(STAMP) $(DEMO)/.complete
 	@echo "Results: runs/demo/eval/results.md; browse the run: $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db"
 
 $(DEMO)/.complete: $(STAMP)
-	$(BIN)/pico-dist synth --out $(DEMO) --tools LND --train 160 --test 40 --test-occ 40 --workers 2
+	$(BIN)/pico-dist synth --out $(DEMO) --tools LND --train 240 --test 40 --test-occ 40 --workers 2
 	touch $@
 
 test: $(STAMP)

@@ -1,10 +1,14 @@
-# `make demo`: a few minutes on a 2-core CPU, on the synthetic data set that `make demo` writes to data/demo.
+# `make demo`: about 6 minutes on a 2-core CPU, on the synthetic data set (surgripe pose prior) that `make demo`
+# writes to data/demo. Configurable improvements over the paper's settings, all off in paper.yaml (issue 7's
+# measurements in the README): square crops, scale-invariant z, allocentric rotation, rotation weight 3, a 128 px
+# crop, bf16 on a CPU with native bf16 (fp32 elsewhere, slower) and channels-last.
 data:
   root: data/demo
   tool: LND
-  image_size: 96
-  square: true             # configurable improvements (off in paper.yaml): square crops and a z target
-  scale_invariant_z: true  # divided by the crop's resize ratio, so z is learnable from the crop alone
+  image_size: 128
+  square: true             # square crops: no aspect distortion (a limitation the paper names)
+  scale_invariant_z: true  # z divided by the crop's resize ratio, so z is learnable from the crop alone
+  allocentric: true        # rotation relative to the crop's viewing ray: the same picture, the same target
   num_workers: 1
   n_model_points: 512
 model:
@@ -12,12 +16,16 @@ model:
   encoder_weights: null
 loss:
   preset: full
+  weights:
+    rotation: 3.0          # the rotation term weighted 3x (the README says what each setting measured)
 train:
-  epochs: 8
+  epochs: 10
   batch_size: 8
   lr: 1.0e-3
   lr_schedule: cosine
   patience: 10
+  mixed_precision: bf16    # CPU autocast where the CPU has native bf16 (AVX512-BF16/AMX): 1.5-2x faster steps
+  channels_last: true
   output_dir: runs/demo
 eval:
   splits: [TEST, TEST_OCC]
