@@ -26,7 +26,7 @@ import torch
 from _results import write_result
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
+from pico_dist.data.dataset import DataConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.losses import PRESETS, LossConfig, compute_losses
 from pico_dist.models import PICO, count_flops, count_parameters
@@ -47,7 +47,7 @@ def median_time(fn, steps: int) -> float:
 
 def bench_config(root: Path, cache: Path, encoder: str, size: int, steps: int, batch_size: int) -> dict:
     split = SurgRIPESplit(root, "LND", "TRAIN")
-    ds = PICODataset(split, config=DatasetConfig(crop=CropConfig(image_size=size)), cache_dir=cache)
+    ds = PICODataset(split, config=DataConfig(image_size=size), cache_dir=cache)
     batch = next(iter(DataLoader(ds, batch_size=batch_size)))
     torch.manual_seed(0)
     model = PICO(encoder).train()
@@ -63,11 +63,11 @@ def bench_config(root: Path, cache: Path, encoder: str, size: int, steps: int, b
     result: dict = {"encoder": encoder, "image_size": size, "batch_size": batch_size, "step_s": {}}
     # Every term's value for the untrained network (the units are chosen so that none dominates).
     with torch.no_grad():
-        terms = {**PRESETS["full"], "projection_soft": 1.0}
-        _, init = compute_losses(model(batch["image"]), batch, LossConfig(weights=terms))
+        every_term = LossConfig(preset="full", weights={"projection_soft": 1.0})
+        _, init = compute_losses(model(batch["image"]), batch, every_term)
     result["initial_loss_terms"] = {k: v.item() for k, v in init.items()}
     for preset in PRESETS:
-        cfg = LossConfig.preset(preset)
+        cfg = LossConfig(preset=preset)
         result["step_s"][preset] = median_time(lambda cfg=cfg: step(cfg), steps)
 
     model.eval()
@@ -76,7 +76,7 @@ def bench_config(root: Path, cache: Path, encoder: str, size: int, steps: int, b
         pose_fwd = median_time(lambda: model.forward_pose(batch["image"]), steps)
         out = model(batch["image"])
     model.train()
-    full = LossConfig.preset("full")
+    full = LossConfig(preset="full")
     hull_s = median_time(lambda: full.term("projection")(out, batch), steps)
     soft_out = {k: v.detach().requires_grad_(True) for k, v in out.items()}
     soft_s = median_time(lambda: full.term("projection_soft")(soft_out, batch).mean().backward(), steps)

@@ -25,7 +25,7 @@ def main(batch_path: str, out_path: str) -> None:
     model = PICO("resnet18").eval()  # BatchNorm statistics are per rank without SyncBatchNorm: freeze them
     opt = torch.optim.SGD(model.parameters(), lr=0.5)
     model, opt = accelerator.prepare(model, opt)
-    training_step(model, local, opt, LossConfig.preset("full"), accelerator)
+    training_step(model, local, opt, LossConfig(preset="full"), accelerator)
     if accelerator.is_main_process:
         torch.save({"world_size": accelerator.num_processes, **accelerator.unwrap_model(model).state_dict()}, out_path)
 

@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader
 
 from pico_dist.data.augment import AugmentConfig, roll_about_optical_axis
 from pico_dist.data.crop import EmptyMaskError, crop_mask, crop_rgb, mask_box, square_box
-from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset, train_val_split
+from pico_dist.data.dataset import DataConfig, PICODataset, train_val_split
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry import compose_pose, decode_pose, geodesic_angle, project, transform_points
 
@@ -51,7 +51,7 @@ def test_targets_round_trip_to_the_ground_truth_pose(
     organisers_root, tmp_path, square, scale_invariant_z, allocentric
 ) -> None:
     split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
-    cfg = DatasetConfig(crop=CropConfig(square=square, scale_invariant_z=scale_invariant_z, allocentric=allocentric))
+    cfg = DataConfig(square=square, scale_invariant_z=scale_invariant_z, allocentric=allocentric)
     ds = PICODataset(split, config=cfg, cache_dir=tmp_path)
     for i in range(len(ds)):
         b = ds[i]
@@ -72,7 +72,7 @@ def test_targets_round_trip_to_the_ground_truth_pose(
 
 def test_item_shapes_and_crop_consistency(organisers_root, tmp_path) -> None:
     split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
-    ds = PICODataset(split, config=DatasetConfig(n_model_points=500), cache_dir=tmp_path)
+    ds = PICODataset(split, config=DataConfig(n_model_points=500), cache_dir=tmp_path)
     b = ds[5]
     assert b["image"].shape == (3, 224, 224) and b["image"].dtype == torch.float32
     assert b["mask"].shape == (1, 224, 224) and set(b["mask"].unique().tolist()) <= {0.0, 1.0}
@@ -116,7 +116,7 @@ def test_roll_augmentation_keeps_targets_consistent(organisers_root) -> None:
 def test_augmented_items_still_round_trip(organisers_root, tmp_path) -> None:
     split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
     aug = AugmentConfig(photometric=True, box_shift=0.1, box_scale=0.15, roll_deg=30)
-    ds = PICODataset(split, config=DatasetConfig(augment=aug), cache_dir=tmp_path, train=True)
+    ds = PICODataset(split, config=DataConfig(augment=aug), cache_dir=tmp_path, train=True)
     torch.manual_seed(0)
     rolled = 0
     for i in range(4):
@@ -132,7 +132,7 @@ def test_augmented_items_still_round_trip(organisers_root, tmp_path) -> None:
         assert b["mask"][0][uv[inside, 1], uv[inside, 0]].mean() > 0.95
     assert rolled == 4  # the roll really changed every pose
     # A val dataset (train=False) never augments: the same item twice is identical.
-    val = PICODataset(split, config=DatasetConfig(augment=aug), cache_dir=tmp_path, train=False)
+    val = PICODataset(split, config=DataConfig(augment=aug), cache_dir=tmp_path, train=False)
     assert torch.equal(val[1]["image"], val[1]["image"])
     assert torch.equal(val[1]["pose"], torch.from_numpy(split[1].pose).float())
 

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import get_args
 
 import pytest
 import torch
 from helpers import rot_z
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
+from pico_dist.data.dataset import DataConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.losses import PRESETS, REGISTRY, LossConfig, NonFiniteLossError, compute_losses, terms
+from pico_dist.losses import PRESETS, REGISTRY, LossConfig, LossPreset, NonFiniteLossError, compute_losses, terms
 from pico_dist.models import PICO
 
 S = 64
@@ -20,7 +21,7 @@ S = 64
 @pytest.fixture(scope="module")
 def batch(organisers_root, tmp_path_factory) -> dict:
     split = SurgRIPESplit(organisers_root, "LND", "TRAIN")
-    cfg = DatasetConfig(crop=CropConfig(image_size=S), n_model_points=512)
+    cfg = DataConfig(image_size=S, n_model_points=512)
     ds = PICODataset(split, indices=list(range(4)), config=cfg, cache_dir=tmp_path_factory.mktemp("cache"))
     return next(iter(DataLoader(ds, batch_size=4)))
 
@@ -145,20 +146,31 @@ def test_presets_reproduce_table_2_rows() -> None:
         "translation_z",
     }
     assert "projection_soft" in PRESETS["full-soft"] and "projection" not in PRESETS["full-soft"]
-    assert not LossConfig.preset("rt").needs_decoder and LossConfig.preset("rt+seg").needs_decoder
+    assert tuple(PRESETS) == get_args(LossPreset)  # the Literal of loss.preset names exactly the presets
+    assert not LossConfig(preset="rt").needs_decoder and LossConfig(preset="rt+seg").needs_decoder
     with pytest.raises(ValueError, match="unknown loss term"):
         LossConfig(weights={"sge": 1.0})
-    with pytest.raises(ValueError, match="unknown loss preset"):
-        LossConfig.preset("all")
+    with pytest.raises(ValueError, match=r"preset: 'all' is not one of \['rt', "):
+        LossConfig(preset="all")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="projection_hull: 'round' is not one of"):
+        LossConfig(projection_hull="round")  # type: ignore[arg-type]
+
+
+def test_weights_override_the_preset() -> None:
+    """loss.weights are per-term overrides of the preset's weights; the loss uses the resolved weights."""
+    cfg = LossConfig(preset="rt", weights={"seg": 2.0, "translation_z": 0.0})
+    assert cfg.resolved_weights == {"rotation": 1.0, "translation_xy": 1.0, "translation_z": 0.0, "seg": 2.0}
+    assert cfg.active == {"rotation": 1.0, "translation_xy": 1.0, "seg": 2.0} and cfg.needs_decoder
+    assert LossConfig().resolved_weights == PRESETS["full"]
 
 
 def test_compute_losses_returns_total_and_terms_and_rejects_nan(batch) -> None:
-    cfg = LossConfig(weights={**PRESETS["full"], "seg": 2.0})
+    cfg = LossConfig(preset="full", weights={"seg": 2.0})
     out = gt_output(batch)
     out["R"] = torch.from_numpy(rot_z(30.0)).float() @ out["R"]
     total, values = compute_losses(out, batch, cfg)
     assert set(values) == set(PRESETS["full"])
-    assert total.item() == pytest.approx(sum(cfg.weights[k] * v.item() for k, v in values.items()), rel=1e-6)
+    assert total.item() == pytest.approx(sum(cfg.resolved_weights[k] * v.item() for k, v in values.items()), rel=1e-6)
     out["z"] = out["z"] * float("nan")
     with pytest.raises(NonFiniteLossError, match="translation_z"):
         compute_losses(out, batch, cfg)
@@ -168,7 +180,7 @@ def test_initial_terms_are_balanced(batch) -> None:
     """Units are chosen so that no term dominates an untrained network's total (see README)."""
     torch.manual_seed(0)
     model = PICO("resnet18").train()
-    _, values = compute_losses(model(batch["image"]), batch, LossConfig.preset("full"))
+    _, values = compute_losses(model(batch["image"]), batch, LossConfig(preset="full"))
     v = {k: x.item() for k, x in values.items()}
     assert max(v.values()) < 0.6 * sum(v.values()), v
     assert all(0.001 < x < 5 for x in v.values()), v
@@ -179,7 +191,7 @@ def test_initial_terms_are_balanced(batch) -> None:
 def test_overfits_a_batch(batch, preset) -> None:
     torch.manual_seed(0)
     model = PICO("resnet18").train()
-    cfg = LossConfig.preset(preset)
+    cfg = LossConfig(preset=preset)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     history = []
     for _ in range(40):

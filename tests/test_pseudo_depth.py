@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pico_dist.constants import official_K
-from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthParams, pseudo_depth, splat_min_depth
+from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthConfig, pseudo_depth, splat_min_depth
 
 K = official_K("LND")
 
@@ -35,8 +35,8 @@ def test_minimum_depth_wins() -> None:
 
 def test_hole_filling_fills_inside_not_outside() -> None:
     pose = np.concatenate([np.eye(3), np.zeros((3, 1))], axis=1)
-    sparse = pseudo_depth(plane_points(100.0, n=3000), pose, K, (960, 540), PseudoDepthParams(fill_iterations=0))
-    filled = pseudo_depth(plane_points(100.0, n=3000), pose, K, (960, 540), PseudoDepthParams(fill_iterations=8))
+    sparse = pseudo_depth(plane_points(100.0, n=3000), pose, K, (960, 540), PseudoDepthConfig(fill_iterations=0))
+    filled = pseudo_depth(plane_points(100.0, n=3000), pose, K, (960, 540), PseudoDepthConfig(fill_iterations=8))
     ys, xs = np.nonzero(sparse)
     inner = filled[ys.min() + 3 : ys.max() - 3, xs.min() + 3 : xs.max() - 3]
     assert (sparse[ys.min() + 3 : ys.max() - 3, xs.min() + 3 : xs.max() - 3] == 0).mean() > 0.2  # sparse had holes
@@ -58,7 +58,7 @@ def test_cache_hits_and_keys(tmp_path) -> None:
     assert cache.key(pts, moved, K, (960, 540)) != cache.key(pts, pose, K, (960, 540))
     assert cache.key(pts, pose, K * 1.01, (960, 540)) != cache.key(pts, pose, K, (960, 540))
     assert cache.key(pts + 1, pose, K, (960, 540)) != cache.key(pts, pose, K, (960, 540))
-    other = PseudoDepthCache(tmp_path, PseudoDepthParams(fill_iterations=2))
+    other = PseudoDepthCache(tmp_path, PseudoDepthConfig(fill_iterations=2))
     assert other.key(pts, pose, K, (960, 540)) != cache.key(pts, pose, K, (960, 540))
     c = cache.get(pts, moved, K, (960, 540))
     assert cache.misses == 2 and np.abs(c[c > 0] - 120.0).max() < 1e-4

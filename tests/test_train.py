@@ -16,7 +16,7 @@ import torch
 from helpers import ROOT, accelerate_launch, run, smoke_command
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import CropConfig, DatasetConfig, PICODataset
+from pico_dist.data.dataset import DataConfig, PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint
@@ -84,9 +84,7 @@ def test_two_real_ranks_on_cpu(synth_root, tmp_path) -> None:
 
 def test_two_ranks_of_4_equal_one_rank_of_8(synth_root, tmp_path) -> None:
     split = SurgRIPESplit(synth_root, "LND", "TRAIN")
-    ds = PICODataset(
-        split, indices=list(range(8)), config=DatasetConfig(crop=CropConfig(image_size=64)), cache_dir=tmp_path / "c"
-    )
+    ds = PICODataset(split, indices=list(range(8)), config=DataConfig(image_size=64), cache_dir=tmp_path / "c")
     batch_path = tmp_path / "batch.pt"
     torch.save(next(iter(DataLoader(ds, batch_size=8))), batch_path)
     script = str(ROOT / "tests" / "ddp_one_step.py")

@@ -19,7 +19,8 @@ from torchvision.transforms import v2
 
 @dataclass(frozen=True)
 class AugmentConfig:
-    """All off by default (the paper trains without augmentation)."""
+    """The config section ``data.augment`` (training only). All off by default (the paper trains without
+    augmentation); the colour-jitter, noise and blur settings apply when ``photometric`` is on."""
 
     photometric: bool = False
     brightness: float = 0.3

@@ -7,6 +7,7 @@ frame is padded with zeros, never shifted, so that the crop K stays exact.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -15,6 +16,25 @@ from pico_dist.geometry.camera import crop_affine
 
 #: A box source maps (rgb (H,W,3), mask (H,W) bool) of one frame to a crop box (4,) pixel edges.
 BoxSource = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class CropConfig:
+    """How a frame becomes the network's input; its fields sit directly in the config's ``data`` section
+    (`pico_dist.data.dataset.DataConfig` extends it). image_size: side S of the network input px; margin_px: added
+    to each side of the mask box; square: square crops (off in the paper); scale_invariant_z: z target divided by
+    the resize ratio; allocentric: the rotation target is relative to the viewing ray through the crop centre (off in
+    the paper: the camera rotation), see `pico_dist.geometry.pose_encoding`."""
+
+    image_size: int = 224
+    margin_px: float = 30.0
+    square: bool = False
+    scale_invariant_z: bool = False
+    allocentric: bool = False
+
+    def mask_box_source(self) -> BoxSource:
+        """The ground-truth mask box + ``margin_px`` (squared when ``square``)."""
+        return mask_box_source(self.margin_px, self.square)
 
 
 class EmptyMaskError(ValueError):

@@ -21,8 +21,8 @@ from scipy.spatial.transform import Rotation
 from torch.utils.data import Dataset
 
 from pico_dist.data.augment import AugmentConfig, jitter_box, photometric, roll_about_optical_axis
-from pico_dist.data.crop import BoxSource, EmptyMaskError, crop_depth, crop_mask, crop_rgb, mask_box_source
-from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthParams
+from pico_dist.data.crop import BoxSource, CropConfig, EmptyMaskError, crop_depth, crop_mask, crop_rgb
+from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthConfig
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.camera import crop_K
 from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation, ray_rotation
@@ -37,26 +37,23 @@ def default_cache_dir() -> Path:
 
 
 @dataclass(frozen=True)
-class CropConfig:
-    """image_size: side S of the network input px; margin_px: added to each side of the mask box;
-    square: square crops (off in the paper); scale_invariant_z: z target divided by the resize ratio;
-    allocentric: the rotation target is relative to the viewing ray through the crop centre (off in the paper:
-    the camera rotation), see `pico_dist.geometry.pose_encoding`."""
+class DataConfig(CropConfig):
+    """The config section ``data``: which frames (root, tool, split, validation share, frame cap), how an item is
+    built (the crop fields of `CropConfig`, ``augment``, ``pseudo_depth``, the model-point sample) and how it is
+    loaded (workers, pseudo-depth cache). `PICODataset` reads the item-building fields; the rest is the loop's."""
 
-    image_size: int = 224
-    margin_px: float = 30.0
-    square: bool = False
-    scale_invariant_z: bool = False
-    allocentric: bool = False
-
-
-@dataclass(frozen=True)
-class DatasetConfig:
-    crop: CropConfig = field(default_factory=CropConfig)
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    pseudo_depth: PseudoDepthParams = field(default_factory=PseudoDepthParams)
-    n_model_points: int = 1024
+    root: str = "data/demo"  # a SurgRIPE-layout root
+    tool: str = "LND"
+    train_split: str = "TRAIN"
+    val_fraction: float = 0.1  # the paper's 90:10 split of TRAIN
+    split_seed: int = 0
+    max_frames: int | None = None  # use only the first N TRAIN frames (smoke tests)
+    n_model_points: int = 1024  # the fixed sample of model points per item (ADD, points and projection terms)
     model_points_seed: int = 0
+    num_workers: int = 2
+    cache_dir: str | None = None  # pseudo-depth cache; default $PICO_CACHE_DIR or ~/.cache/pico_dist
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # training only
+    pseudo_depth: PseudoDepthConfig = field(default_factory=PseudoDepthConfig)
 
 
 def train_val_split(n: int, val_fraction: float = 0.1, seed: int = 0) -> tuple[list[int], list[int]]:
@@ -83,7 +80,7 @@ class PICODataset(Dataset):
         self,
         split: SurgRIPESplit,
         indices: list[int] | None = None,
-        config: DatasetConfig = DatasetConfig(),
+        config: DataConfig = DataConfig(),
         cache_dir: str | Path | None = None,
         box_source: BoxSource | None = None,
         train: bool = False,
@@ -93,7 +90,7 @@ class PICODataset(Dataset):
         self.indices = list(range(len(split))) if indices is None else list(indices)
         self.config = config
         self.cache = PseudoDepthCache(cache_dir or default_cache_dir(), config.pseudo_depth)
-        self.box_source = box_source or mask_box_source(config.crop.margin_px, config.crop.square)
+        self.box_source = box_source or config.mask_box_source()
         self.augment = config.augment if train else AugmentConfig()
         self.with_depth = with_depth  # False: no pseudo-depth (evaluation needs none); ``depth`` is all zeros
         pts = split.model_points
@@ -111,7 +108,7 @@ class PICODataset(Dataset):
         files only: the camera rotation, or with allocentric crops the rotation relative to the ray through the
         joint origin (which the crop centre's ray approximates). Used to initialise the rotation head."""
         R = np.stack([self.split.pose(i)[:, :3] for i in self.indices])
-        if self.config.crop.allocentric:
+        if self.config.allocentric:
             t = torch.from_numpy(np.stack([self.split.pose(i)[:, 3] for i in self.indices]))
             R = ray_rotation(t).transpose(-1, -2).numpy() @ R
         return Rotation.from_matrix(R).mean().as_matrix()
@@ -145,14 +142,14 @@ class PICODataset(Dataset):
             raise DataError(f"{frame.mask}: {e}") from e
         if aug.box_shift > 0 or aug.box_scale > 0:
             box = jitter_box(box, rng, aug.box_shift, aug.box_scale)
-        S = self.config.crop.image_size
+        S = self.config.image_size
         out = (S, S)
         rgb_c = crop_rgb(rgb, box, out)
         if aug.photometric:
             rgb_c = photometric(rgb_c, aug, rng)
         K_crop = crop_K(s.K, box, out)
         pose_t, K_t, box_t = torch.from_numpy(pose), torch.from_numpy(s.K), torch.from_numpy(box)
-        c = self.config.crop
+        c = self.config
         xy, z = encode_translation(pose_t[:, 3], K_t, box_t, out, c.scale_invariant_z)
         z_to_mm, R_crop = crop_decoding(K_t, box_t, out, c.scale_invariant_z, c.allocentric)
         return {

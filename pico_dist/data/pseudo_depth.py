@@ -21,9 +21,10 @@ CACHE_VERSION = 1
 
 
 @dataclass(frozen=True)
-class PseudoDepthParams:
-    """n_points: model points sampled per map (None = all); fill_iterations: neighbour-averaging passes;
-    support_kernel_px: closing kernel that bounds where holes may be filled; seed: point sampling seed."""
+class PseudoDepthConfig:
+    """The config section ``data.pseudo_depth``. n_points: model points sampled per map (None = all);
+    fill_iterations: neighbour-averaging passes; support_kernel_px: closing kernel that bounds where holes may be
+    filled; seed: point sampling seed. Every field is part of the cache key (by name and value)."""
 
     n_points: int | None = None
     fill_iterations: int = 8
@@ -70,7 +71,7 @@ def pseudo_depth(
     pose: np.ndarray,
     K: np.ndarray,
     image_size: tuple[int, int],
-    params: PseudoDepthParams = PseudoDepthParams(),
+    params: PseudoDepthConfig = PseudoDepthConfig(),
 ) -> np.ndarray:
     """Pseudo-depth (H,W) float32 mm (0 = background) of model_points (N,3) mm under pose (3,4) with K (3,3)."""
     pts = model_points
@@ -99,7 +100,7 @@ class PseudoDepthCache:
     Writes are atomic (temp file + rename), safe with many DataLoader workers and ranks.
     """
 
-    def __init__(self, directory: str | Path, params: PseudoDepthParams = PseudoDepthParams()):
+    def __init__(self, directory: str | Path, params: PseudoDepthConfig = PseudoDepthConfig()):
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.params = params

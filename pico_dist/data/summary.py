@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pico_dist.data.model_symmetry import model_self_similarity
-from pico_dist.data.pseudo_depth import PseudoDepthParams, pseudo_depth
+from pico_dist.data.pseudo_depth import PseudoDepthConfig, pseudo_depth
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.data.validate import find_splits
 
@@ -44,7 +44,7 @@ def pseudo_depth_error(pseudo_mm: np.ndarray, exact_mm: np.ndarray, exclude_bord
 
 
 def split_pseudo_depth_error(
-    split: SurgRIPESplit, params: PseudoDepthParams = PseudoDepthParams(), max_frames: int | None = None
+    split: SurgRIPESplit, params: PseudoDepthConfig = PseudoDepthConfig(), max_frames: int | None = None
 ) -> PseudoDepthError:
     """Mean over the (first ``max_frames``) frames of a split with exact depth (depth/<i>.npy) of
     `pseudo_depth_error`."""

@@ -6,7 +6,9 @@ from pico_dist.losses.config import (
     PRESETS,
     REGISTRY,
     LossConfig,
+    LossPreset,
     NonFiniteLossError,
+    ProjectionHull,
     compute_losses,
     per_sample_losses,
 )
@@ -17,7 +19,9 @@ __all__ = [
     "PRESETS",
     "REGISTRY",
     "LossConfig",
+    "LossPreset",
     "NonFiniteLossError",
+    "ProjectionHull",
     "compute_losses",
     "per_sample_losses",
 ]

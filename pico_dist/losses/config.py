@@ -5,10 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
+from typing import Literal
 
 import torch
 from torch import Tensor
 
+from pico_dist.choices import FieldValueError, check_choices
 from pico_dist.losses import terms
 
 #: name -> term(out, batch, **options). "projection" is the paper's hull term; "projection_soft" the differentiable one.
@@ -26,8 +28,13 @@ REGISTRY: dict[str, Callable[..., Tensor]] = {
 #: Terms that read the decoder's outputs (seg logits or depth).
 DECODER_TERMS = frozenset({"seg", "depth", "projection", "projection_soft"})
 
+#: The presets of the paper's Table 2 (and full-soft): exactly the keys of `PRESETS` (tested).
+LossPreset = Literal["rt", "rt+seg", "rt+depth", "rt+seg+depth", "full", "full-soft"]
+#: The hull of the projection term.
+ProjectionHull = Literal["concave", "convex"]
+
 _RT = {"rotation": 1.0, "translation_xy": 1.0, "translation_z": 1.0}
-PRESETS: dict[str, dict[str, float]] = {
+PRESETS: dict[LossPreset, dict[str, float]] = {
     "rt": dict(_RT),
     "rt+seg": {**_RT, "seg": 1.0},
     "rt+depth": {**_RT, "depth": 1.0},
@@ -52,11 +59,14 @@ class NonFiniteLossError(FloatingPointError):
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weighted terms plus the options of the terms that have any."""
+    """The config section ``loss``: a preset of weighted terms, per-term weight overrides (``weights``, e.g.
+    ``loss.weights.seg=2``; 0 turns a preset's term off, a weight for a term the preset lacks adds it) and the
+    options of the terms that have any. The weights the loss uses are `resolved_weights` (preset, then overrides)."""
 
-    weights: dict[str, float] = field(default_factory=lambda: dict(PRESETS["full"]))
+    preset: LossPreset = "full"
+    weights: dict[str, float] = field(default_factory=dict)  # overrides of the preset's weights, by term name
     depth_si_lambda: float = 1.0
-    projection_hull: str = "concave"
+    projection_hull: ProjectionHull = "concave"
     projection_hull_ratio: float = 0.3
     projection_hull_points: int = 256
     soft_points: int = 512
@@ -64,22 +74,22 @@ class LossConfig:
     soft_sigma_px: float = 1.0
 
     def __post_init__(self) -> None:
+        check_choices(self)
         unknown = sorted(set(self.weights) - set(REGISTRY))
         if unknown:
-            raise ValueError(f"unknown loss term(s) {unknown}; known: {sorted(REGISTRY)}")
+            raise FieldValueError("weights", f"unknown loss term(s) {unknown}; known: {sorted(REGISTRY)}")
         bad = {k: w for k, w in self.weights.items() if not (w >= 0)}
         if bad:
-            raise ValueError(f"loss weights must be >= 0, got {bad}")
+            raise FieldValueError("weights", f"loss weights must be >= 0, got {bad}")
 
-    @classmethod
-    def preset(cls, name: str, **overrides) -> LossConfig:
-        if name not in PRESETS:
-            raise ValueError(f"unknown loss preset {name!r}; choose one of {sorted(PRESETS)}")
-        return cls(weights=dict(PRESETS[name]), **overrides)
+    @property
+    def resolved_weights(self) -> dict[str, float]:
+        """{term: weight}: the preset's weights updated by the overrides; what the total loss is made of."""
+        return {**PRESETS[self.preset], **self.weights}
 
     @property
     def active(self) -> dict[str, float]:
-        return {k: w for k, w in self.weights.items() if w > 0}
+        return {k: w for k, w in self.resolved_weights.items() if w > 0}
 
     @property
     def needs_decoder(self) -> bool:
@@ -117,5 +127,6 @@ def compute_losses(out: dict, batch: dict, config: LossConfig) -> tuple[Tensor, 
             f"non-finite loss term(s): {', '.join(f'{k}={values[k].item()}' for k in bad)} (batch names: "
             f"{list(batch.get('name', []))[:8]})"
         )
-    total = sum(config.weights[k] * v for k, v in values.items())
+    weights = config.resolved_weights
+    total = sum(weights[k] * v for k, v in values.items())
     return total, values

@@ -1,23 +1,34 @@
 """The typed job configuration: YAML files + dotted command-line overrides, validated by OmegaConf.
 
 ``load_config("configs/paper.yaml", ["data.root=/data/SurgRIPE", "loss.preset=rt+seg"])`` returns a `JobConfig`.
-Unknown keys and wrong types are errors that name the key (`ConfigError`).
+Its sections are the dataclasses the code itself takes, defined beside the code: ``data`` is
+`pico_dist.data.dataset.DataConfig` (with the crop fields of `CropConfig`, ``data.augment`` = `AugmentConfig`,
+``data.pseudo_depth`` = `PseudoDepthConfig`), ``loss`` is `pico_dist.losses.LossConfig`; ``model``, ``train``,
+``eval`` and ``tracking`` are defined here. Every leaf is a dotted key (``data.augment.roll_deg``,
+``loss.weights.rotation``), which is how overrides and sweeps name it. Choices are ``typing.Literal`` fields, which
+OmegaConf (>= 2.4) validates; `ConfigError` names the key and, for a choice, the allowed values read from the type.
+A config stored by an earlier version (``<output_dir>/config.yaml``, a checkpoint's ``config``) loads through
+`config_from_dict`: the schema has only gained keys since (with defaults that keep the old behaviour), and a stored
+key it no longer has fails with one message saying what to do (tested against fixtures in tests/data/old_configs).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from omegaconf import OmegaConf
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException, ValidationError
 
-from pico_dist.data.augment import AugmentConfig
-from pico_dist.data.dataset import CropConfig, DatasetConfig
-from pico_dist.data.pseudo_depth import PseudoDepthParams
-from pico_dist.losses import PRESETS, LossConfig
+from pico_dist.choices import FieldValueError, field_type, literal_values, not_one_of
+from pico_dist.data.dataset import DataConfig
+from pico_dist.losses import LossConfig
+
+#: The encoders of `pico_dist.models.encoder.ENCODERS` (tested).
+Encoder = Literal["resnet18", "resnet34", "resnet50"]
 
 
 class ConfigError(ValueError):
@@ -25,68 +36,11 @@ class ConfigError(ValueError):
 
 
 @dataclass
-class AugmentSection:
-    photometric: bool = False
-    box_shift: float = 0.0
-    box_scale: float = 0.0
-    roll_deg: float = 0.0
-
-
-@dataclass
-class DataSection:
-    root: str = "data/demo"  # a SurgRIPE-layout root
-    tool: str = "LND"
-    train_split: str = "TRAIN"
-    val_fraction: float = 0.1  # the paper's 90:10 split of TRAIN
-    split_seed: int = 0
-    max_frames: int | None = None  # use only the first N TRAIN frames (smoke tests)
-    image_size: int = 224
-    margin_px: float = 30.0
-    square: bool = False
-    scale_invariant_z: bool = False
-    allocentric: bool = False  # rotation relative to the crop's viewing ray (off in the paper)
-    n_model_points: int = 1024
-    num_workers: int = 2
-    cache_dir: str | None = None  # pseudo-depth cache; default $PICO_CACHE_DIR or ~/.cache/pico_dist
-    augment: AugmentSection = field(default_factory=AugmentSection)
-
-    def dataset_config(self) -> DatasetConfig:
-        return DatasetConfig(
-            crop=CropConfig(self.image_size, self.margin_px, self.square, self.scale_invariant_z, self.allocentric),
-            augment=AugmentConfig(**asdict(self.augment)),
-            pseudo_depth=PseudoDepthParams(),
-            n_model_points=self.n_model_points,
-        )
-
-
-@dataclass
 class ModelSection:
-    encoder: str = "resnet50"
+    encoder: Encoder = "resnet50"
     encoder_weights: str | None = None  # none | imagenet | <path to a state dict>
-    rotation: str = "9d"  # 9d (paper: 9 values + SVD) | 6d
-    rotation_init: str = "random"  # random (paper) | mean: the rotation head starts at the mean training rotation
-
-
-@dataclass
-class LossSection:
-    preset: str = "full"
-    weights: dict[str, float] = field(default_factory=dict)  # per-term overrides of the preset's weights
-    depth_si_lambda: float = 1.0
-    projection_hull: str = "concave"
-    projection_hull_ratio: float = 0.3
-    projection_hull_points: int = 256
-    soft_points: int = 512
-    soft_grid_px: int = 56
-    soft_sigma_px: float = 1.0
-
-    def loss_config(self) -> LossConfig:
-        if self.preset not in PRESETS:
-            raise ConfigError(f"loss.preset: unknown preset {self.preset!r}; choose one of {sorted(PRESETS)}")
-        options = {k: v for k, v in asdict(self).items() if k not in ("preset", "weights")}
-        try:
-            return LossConfig(weights={**PRESETS[self.preset], **self.weights}, **options)
-        except ValueError as e:
-            raise ConfigError(f"loss.weights: {e}") from e
+    rotation: Literal["9d", "6d"] = "9d"  # 9d (paper: 9 values + SVD) | 6d
+    rotation_init: Literal["random", "mean"] = "random"  # random (paper) | mean: the mean training rotation
 
 
 @dataclass
@@ -97,17 +51,18 @@ class TrainSection:
     weight_decay: float = 0.0
     grad_accum_steps: int = 1
     clip_grad_norm: float | None = None
-    lr_schedule: str = "none"  # none | cosine | step
+    lr_schedule: Literal["none", "cosine", "step"] = "none"
     lr_step_epochs: int = 20
     lr_gamma: float = 0.1
     warmup_epochs: int = 0
     seed: int = 0
-    mixed_precision: str = "auto"  # auto (bf16 on a GPU that has it, else no) | no | bf16 (GPU; CPU: AVX512-BF16)|fp16
+    # auto: bf16 on a GPU that has it, else no; bf16 on a CPU needs AVX512-BF16 (else fp32); fp16: GPU only
+    mixed_precision: Literal["auto", "no", "bf16", "fp16"] = "auto"
     sync_batchnorm: bool = False  # SyncBatchNorm across ranks (GPU only)
     channels_last: bool = False  # channels-last memory order (faster convolutions with bf16 on CPUs and GPUs)
     patience: int = 10  # early stop after this many epochs without improvement
     monitor: str = "val/loss"
-    monitor_mode: str = "min"  # min | max
+    monitor_mode: Literal["min", "max"] = "min"
     min_delta: float = 0.0
     resume: str = "none"  # none | auto (continue from <output_dir>/checkpoints/last.pt) | <path>
     output_dir: str = "runs/pico"
@@ -119,9 +74,9 @@ class TrainSection:
 class EvalSection:
     at_end: bool = True
     splits: list[str] = field(default_factory=lambda: ["TEST", "TEST_OCC"])
-    box_source: str = "mask"  # mask (ground-truth mask box + margin); a detector plugs in later
+    box_source: Literal["mask"] = "mask"  # the ground-truth mask box + margin; a detector plugs in later
     batch_size: int = 16
-    checkpoint: str = "best"  # best | last
+    checkpoint: Literal["best", "last"] = "best"
 
 
 @dataclass
@@ -135,9 +90,9 @@ class TrackingSection:
 
 @dataclass
 class JobConfig:
-    data: DataSection = field(default_factory=DataSection)
+    data: DataConfig = field(default_factory=DataConfig)
     model: ModelSection = field(default_factory=ModelSection)
-    loss: LossSection = field(default_factory=LossSection)
+    loss: LossConfig = field(default_factory=LossConfig)
     train: TrainSection = field(default_factory=TrainSection)
     eval: EvalSection = field(default_factory=EvalSection)
     tracking: TrackingSection = field(default_factory=TrackingSection)
@@ -146,25 +101,8 @@ class JobConfig:
         return asdict(self)
 
 
-CHOICES: dict[str, tuple[str, ...]] = {
-    "model.encoder": ("resnet18", "resnet34", "resnet50"),
-    "model.rotation": ("9d", "6d"),
-    "model.rotation_init": ("random", "mean"),
-    "train.lr_schedule": ("none", "cosine", "step"),
-    "train.mixed_precision": ("auto", "no", "bf16", "fp16"),
-    "train.monitor_mode": ("min", "max"),
-    "eval.box_source": ("mask",),
-    "eval.checkpoint": ("best", "last"),
-    "loss.projection_hull": ("concave", "convex"),
-}
-
-
 def _validate(cfg: JobConfig) -> None:
-    for key, allowed in CHOICES.items():
-        section, name = key.split(".")
-        value = getattr(getattr(cfg, section), name)
-        if value not in allowed:
-            raise ConfigError(f"{key}: {value!r} is not one of {list(allowed)}")
+    """What the types cannot say (choices, unknown loss terms and negative weights are checked on the way in)."""
     positive = {
         "train.epochs": cfg.train.epochs,
         "train.batch_size": cfg.train.batch_size,
@@ -181,42 +119,91 @@ def _validate(cfg: JobConfig) -> None:
         )
     if cfg.train.lr < 0:
         raise ConfigError(f"train.lr: must be >= 0, got {cfg.train.lr}")
-    cfg.loss.loss_config()  # raises ConfigError naming loss.preset / loss.weights
+
+
+def _config_error(e: OmegaConfBaseException, where: str) -> ConfigError:
+    """One line naming the key; a bad choice lists the values its ``Literal`` type allows."""
+    key = getattr(e, "full_key", None) or "?"
+    allowed = literal_values(field_type(JobConfig, key))
+    if isinstance(e, ValidationError) and allowed is not None:
+        value = getattr(e, "value", None)
+        msg = not_one_of(value, allowed)
+        if isinstance(value, bool):
+            msg += " (YAML reads an unquoted no/yes/on/off as a boolean: quote it, e.g. 'no')"
+    else:
+        msg = str(e).splitlines()[0]
+    return ConfigError(f"{key}: {msg}{where}")
+
+
+def _to_object(node: DictConfig, prefix: str = "") -> Any:
+    """The dataclass of a merged structured config; a `FieldValueError` from a section's ``__post_init__`` (e.g. an
+    unknown loss term) becomes a `ConfigError` naming the dotted key. Nested sections are built first, so the error
+    names the innermost one."""
+    for name in node:
+        child = node[name]
+        if isinstance(child, DictConfig) and dataclasses.is_dataclass(OmegaConf.get_type(child)):
+            _to_object(child, f"{prefix}{name}.")
+    try:
+        return OmegaConf.to_object(node)
+    except FieldValueError as e:
+        raise ConfigError(f"{prefix}{e.key}: {e.message}") from e
+
+
+def _build(layers: list[Any], where: str) -> JobConfig:
+    try:
+        cfg: JobConfig = _to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), *layers))
+    except OmegaConfBaseException as e:
+        raise _config_error(e, where) from e
+    _validate(cfg)
+    return cfg
 
 
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> JobConfig:
     """Schema defaults <- YAML file <- dotted overrides (``section.key=value``), validated."""
-    schema = OmegaConf.structured(JobConfig)
-    try:
-        layers = [schema]
-        if path is not None:
-            p = Path(path)
-            if not p.is_file():
-                raise ConfigError(f"{p}: config file does not exist")
+    layers = []
+    where = f" ({path})" if path else ""
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"{p}: config file does not exist")
+        try:
             layers.append(OmegaConf.load(p))
-        bad = [o for o in overrides if "=" not in o]
-        if bad:
-            raise ConfigError(f"overrides must look like section.key=value, got {bad}")
-        layers.append(OmegaConf.from_dotlist(list(overrides)))
-        merged = OmegaConf.merge(*layers)
-        cfg: JobConfig = OmegaConf.to_object(merged)  # type: ignore[assignment]
+        except OmegaConfBaseException as e:
+            raise _config_error(e, where) from e
+    bad = [o for o in overrides if "=" not in o]
+    if bad:
+        raise ConfigError(f"overrides must look like section.key=value, got {bad}")
+    try:
+        layers.append(_overrides_layer(overrides))
     except OmegaConfBaseException as e:
-        key = getattr(e, "full_key", None)
-        msg = str(e).splitlines()[0]
-        where = f" ({path})" if path else ""
-        raise ConfigError(f"{key or '?'}: {msg}{where}") from e
-    _validate(cfg)
-    return cfg
+        raise _config_error(e, where) from e
+    return _build(layers, where)
+
+
+def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
+    """``key=value`` overrides as one layer, values parsed as YAML, except that a choice is taken as written: YAML
+    reads ``train.mixed_precision=no`` as false."""
+    layer = OmegaConf.create()
+    for override in overrides:
+        key, text = override.split("=", 1)
+        if text in (literal_values(field_type(JobConfig, key)) or ()):
+            OmegaConf.update(layer, key, text)
+        else:
+            layer.merge_with_dotlist([override])
+    return layer
 
 
 def config_from_dict(d: dict[str, Any]) -> JobConfig:
-    """A JobConfig from its ``to_dict()`` form (as stored in checkpoints), validated against the schema."""
+    """A JobConfig from its ``to_dict()`` form (as stored in checkpoints and ``config.yaml``), validated against
+    today's schema. Configs stored by earlier versions load unchanged (the schema only gained keys since); one that
+    does not fit says which key and what to do."""
     try:
-        cfg: JobConfig = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), d))  # type: ignore
-    except OmegaConfBaseException as e:
-        raise ConfigError(f"{getattr(e, 'full_key', '?')}: {str(e).splitlines()[0]} (stored config)") from e
-    _validate(cfg)
-    return cfg
+        return _build([d], " (stored config)")
+    except ConfigError as e:
+        raise ConfigError(
+            f"{e} — this config was written by a different pico_dist version; edit or drop that key (a checkpoint's "
+            'config is ckpt["config"]), or load it with the version that wrote it'
+        ) from e
 
 
 def save_config(cfg: JobConfig, path: str | Path) -> Path:

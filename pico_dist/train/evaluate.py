@@ -15,7 +15,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
-from pico_dist.data.crop import BoxSource, mask_box_source
+from pico_dist.data.crop import BoxSource
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.rotations import project_to_so3
@@ -32,7 +32,7 @@ from pico_dist.train.config import JobConfig, config_from_dict
 def box_source_from_config(cfg: JobConfig) -> BoxSource:
     """The crop box source named by ``eval.box_source`` (``mask``: ground-truth mask bbox + margin)."""
     if cfg.eval.box_source == "mask":
-        return mask_box_source(cfg.data.margin_px, cfg.data.square)
+        return cfg.data.mask_box_source()
     raise ValueError(f"eval.box_source={cfg.eval.box_source!r} is not available (known: mask)")
 
 
@@ -156,9 +156,7 @@ def evaluate_model(
         if skip_missing and not (Path(data_root) / tool / name).is_dir():
             continue
         split = SurgRIPESplit(data_root, tool, name)
-        ds = PICODataset(
-            split, config=cfg.data.dataset_config(), cache_dir=cache_dir, box_source=box_source, with_depth=False
-        )
+        ds = PICODataset(split, config=cfg.data, cache_dir=cache_dir, box_source=box_source, with_depth=False)
         names, P_pred = predict_poses(model, ds, cfg.eval.batch_size, device)
         P_gt = np.stack([split.pose(i) for i in range(len(split))])
         G = split.symmetries

@@ -97,9 +97,8 @@ def build_datasets(cfg: JobConfig) -> tuple[SurgRIPESplit, PICODataset, PICOData
     train_idx, val_idx = train_val_split(n, d.val_fraction, d.split_seed)
     if not val_idx:
         raise ValueError(f"{split.dir}: {n} frames leave no validation frame with val_fraction={d.val_fraction}")
-    dcfg = d.dataset_config()
-    train_ds = PICODataset(split, train_idx, dcfg, d.cache_dir, train=True)
-    val_ds = PICODataset(split, val_idx, dcfg, d.cache_dir, train=False)
+    train_ds = PICODataset(split, train_idx, d, d.cache_dir, train=True)
+    val_ds = PICODataset(split, val_idx, d, d.cache_dir, train=False)
     return split, train_ds, val_ds
 
 
@@ -213,7 +212,8 @@ def validate(
             parts[k].append(v.float().cpu())
     cat = {k: torch.cat(v) for k, v in parts.items()}
     logs = {f"val/{k.removeprefix('loss/')}": v.mean().item() for k, v in cat.items() if k.startswith("loss/")}
-    logs["val/loss"] = sum(loss_cfg.weights[k.removeprefix("val/")] * v for k, v in logs.items())
+    weights = loss_cfg.resolved_weights
+    logs["val/loss"] = sum(weights[k.removeprefix("val/")] * v for k, v in logs.items())
     metrics = pose_metrics(
         cat["P_pred"].double().numpy(),
         cat["P_gt"].double().numpy(),
@@ -265,7 +265,7 @@ def resume_path(cfg: JobConfig) -> Path | None:
 
 
 def train(cfg: JobConfig) -> TrainResult:
-    loss_cfg = cfg.loss.loss_config()
+    loss_cfg = cfg.loss
     accelerator = build_accelerator(cfg, loss_cfg)
     out_dir = Path(cfg.train.output_dir)
     ckpt_dir = out_dir / "checkpoints"
