@@ -9,52 +9,16 @@ import time
 from pathlib import Path
 
 import pytest
-import requests
-from helpers import BIN, free_port, run, smoke_command
+from helpers import free_port, run, smoke_command
 
 from pico_dist.losses import PRESETS
-from pico_dist.train.tracking import TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
+from pico_dist.train.tracking import MlflowServer, TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
 
 
 @pytest.fixture
 def mlflow_server(tmp_path):
-    port = free_port()
-    cmd = [
-        str(BIN / "mlflow"),
-        "server",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--workers",
-        "1",
-        "--backend-store-uri",
-        f"sqlite:///{tmp_path / 'mlflow.db'}",
-        "--artifacts-destination",
-        str(tmp_path / "artifacts"),
-    ]
-    log = open(tmp_path / "server.log", "w")  # noqa: SIM115
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path)
-    uri = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            if requests.get(f"{uri}/health", timeout=1).status_code == 200:
-                break
-        except requests.RequestException:
-            time.sleep(0.5)
-        if proc.poll() is not None:
-            raise RuntimeError((tmp_path / "server.log").read_text())
-    else:
-        proc.kill()
-        raise RuntimeError("mlflow server did not come up: " + (tmp_path / "server.log").read_text()[-2000:])
-    yield uri
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-    log.close()
+    with MlflowServer(tmp_path / "mlflow") as server:
+        yield server.uri
 
 
 def test_default_uri_is_an_absolute_sqlite_file(tmp_path, monkeypatch) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -128,3 +129,85 @@ class Tracker:
         if self.enabled and self.run_id is not None:
             self._mlflow.end_run(status=status)
             self.run_id = None
+
+
+class MlflowServer:
+    """A local ``mlflow server`` (subprocess) on 127.0.0.1 with a sqlite backend and a local artifact store under
+    ``root``: what a sweep starts when MLFLOW_TRACKING_URI is not a server, so that trials in separate processes
+    log through HTTP instead of writing one sqlite file concurrently.
+
+    ``with MlflowServer(root) as server: server.uri`` — the server stops on exit (or ``stop()``).
+    """
+
+    def __init__(self, root: str | Path, port: int | None = None, startup_timeout_s: float = 120.0):
+        self.root = Path(root).resolve()
+        self.port = port or _free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.startup_timeout_s = startup_timeout_s
+        self._proc: subprocess.Popen | None = None
+        self._log = None
+
+    def start(self) -> MlflowServer:
+        import sys
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        mlflow_bin = Path(sys.executable).parent / "mlflow"
+        cmd = [
+            str(mlflow_bin) if mlflow_bin.exists() else "mlflow",
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+            "--workers",
+            "1",
+            "--backend-store-uri",
+            f"sqlite:///{self.root / 'mlflow.db'}",
+            "--artifacts-destination",
+            str(self.root / "artifacts"),
+        ]
+        self._log = open(self.root / "server.log", "w")  # noqa: SIM115 - closed in stop()
+        self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root)
+        deadline = time.monotonic() + self.startup_timeout_s
+        while time.monotonic() < deadline:
+            if self._proc.poll() is not None:
+                log = self.root / "server.log"
+                raise TrackingUnavailable(
+                    f"mlflow server exited with code {self._proc.returncode} ({log}): {self.log_tail()}"
+                )
+            try:
+                if requests.get(f"{self.uri}/health", timeout=1).status_code == 200:
+                    return self
+            except requests.RequestException:
+                time.sleep(0.5)
+        self.stop()
+        raise TrackingUnavailable(f"mlflow server on {self.uri} did not answer within {self.startup_timeout_s:.0f} s")
+
+    def log_tail(self, chars: int = 2000) -> str:
+        path = self.root / "server.log"
+        return path.read_text()[-chars:] if path.is_file() else ""
+
+    def stop(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+        if self._log is not None:
+            self._log.close()
+        self._proc, self._log = None, None
+
+    def __enter__(self) -> MlflowServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
