@@ -44,6 +44,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/data_pipeline.py
 	$(BIN)/python benchmarks/step_cost.py
 	$(BIN)/python benchmarks/train_throughput.py
+	$(BIN)/python benchmarks/pose_priors.py
+	$(BIN)/python benchmarks/accuracy.py
 
 clean:
 	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache

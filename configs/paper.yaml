@@ -11,7 +11,7 @@ data:
   num_workers: 4
 model:
   encoder: resnet50
-  encoder_weights: imagenet  # torchvision's file in the local torch hub cache; `none` for random init
+  encoder_weights: imagenet  # torchvision weights (downloaded into the torch hub cache when absent); `none`: random init
   rotation: 9d               # 9 values (tanh) projected to SO(3) by SVD
 loss:
   preset: full               # seg + depth + projection (hull) + points + rotation + translation xy + z
