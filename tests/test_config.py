@@ -43,7 +43,8 @@ def leaves(cls: type = JobConfig, prefix: str = "") -> list[tuple[str, Any]]:
     return out
 
 
-LEAVES = [(k, tp) for k, tp in leaves() if k != "loss.weights"]
+# dicts of leaves: loss.weights (per-term weights) and tracking.tags (free-form run tags), tested on their own
+LEAVES = [(k, tp) for k, tp in leaves() if k not in ("loss.weights", "tracking.tags")]
 CHOICE_KEYS = [(k, literal_values(tp)) for k, tp in LEAVES if literal_values(tp) is not None]
 
 
@@ -104,6 +105,7 @@ def test_overrides_and_resolved_loss_weights() -> None:
         ("data.pseudo_depth.n_points=2000", "data.pseudo_depth.n_points", 2000),
         ("model.rotation=6d", "model.rotation", "6d"),
         ("loss.weights.rotation=3", "loss.weights.rotation", 3.0),
+        ("tracking.tags.sweep_id=abc", "tracking.tags.sweep_id", "abc"),
         ("loss.soft_sigma_px=2", "loss.soft_sigma_px", 2.0),
         ("train.lr_schedule=cosine", "train.lr_schedule", "cosine"),
         ("eval.splits=[TEST_OCC]", "eval.splits", ["TEST_OCC"]),
@@ -263,6 +265,8 @@ def test_defaults_unchanged() -> None:
         *(f"data.augment.{k}" for k in ("brightness", "contrast", "saturation", "hue", "noise_std")),
         "data.augment.blur_probability",
         *(f"data.pseudo_depth.{k}" for k in ("n_points", "fill_iterations", "support_kernel_px", "seed")),
+        "tracking.parent_run_id",
+        "tracking.tags",
     }
 
 

@@ -86,6 +86,8 @@ class TrackingSection:
     experiment: str = "pico"
     run_name: str | None = None
     log_checkpoint: bool = True
+    parent_run_id: str | None = None  # nest this run under a parent run (a sweep's trials)
+    tags: dict[str, str] = field(default_factory=dict)  # extra tags of the run (a sweep's id and trial)
 
 
 @dataclass

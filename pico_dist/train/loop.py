@@ -13,6 +13,7 @@ import math
 import time
 import warnings
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -264,17 +265,96 @@ def resume_path(cfg: JobConfig) -> Path | None:
 # ---------------------------------------------------------------- the run
 
 
-def train(cfg: JobConfig) -> TrainResult:
-    loss_cfg = cfg.loss
-    accelerator = build_accelerator(cfg, loss_cfg)
-    out_dir = Path(cfg.train.output_dir)
-    ckpt_dir = out_dir / "checkpoints"
+@dataclass
+class EpochEnd:
+    """What an ``on_epoch_end`` callback (a sweep trial) receives after each epoch, on every rank, once the
+    epoch's checkpoints are written: ``logs`` the epoch's metrics (``train/*``, ``val/*``, ``lr``, ``perf/*``),
+    ``improved`` whether the monitored value improved, ``checkpoint_dir`` holding ``last.pt`` (and ``best.pt``,
+    ``last_state/`` under DeepSpeed; written by the main process), ``stopping`` whether early stopping ends the run
+    after this epoch (all ranks agree)."""
 
+    epoch: int
+    logs: dict[str, float]
+    improved: bool
+    checkpoint_dir: Path
+    is_main_process: bool
+    stopping: bool
+
+
+EpochCallback = Callable[[EpochEnd], None]
+
+
+@dataclass
+class _Run:
+    """The state of one training run, built by `_setup`."""
+
+    accelerator: Accelerator
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    sampler: EpochShuffleSampler
+    train_loader: DataLoader
+    val_loader: DataLoader
+    split: SurgRIPESplit
+    stopper: EarlyStopping
+    tracker: Tracker
+    out_dir: Path
+    ckpt_dir: Path
+    history: list[dict[str, float]] = field(default_factory=list)
+    start_epoch: int = 0
+
+
+def train(cfg: JobConfig, on_epoch_end: EpochCallback | None = None) -> TrainResult:
+    """Train, checkpoint and early-stop as ``cfg`` says, then evaluate on the test splits (main process).
+
+    ``on_epoch_end`` is called on every rank after each epoch (a sweep reports to Ray Tune from it)."""
+    run = _setup(cfg)
+    try:
+        _epochs(cfg, run, on_epoch_end)
+    except BaseException as e:  # a NaN loss, a bad batch, an interrupt: the MLflow run says FAILED and why
+        run.tracker.fail(e)
+        raise
+    accelerator = run.accelerator
+    accelerator.wait_for_everyone()
+    result = _result(cfg, run)
+    if accelerator.is_main_process:
+        _finish(cfg, result, run.tracker, run.out_dir, run.ckpt_dir, accelerator.device)
+    accelerator.wait_for_everyone()
+    accelerator.end_training()
+    return result
+
+
+def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> None:
+    """The epochs from ``run.start_epoch``: train, validate, schedule, checkpoint, report, stop early."""
+    loss_cfg, accelerator = cfg.loss, run.accelerator
+    for epoch in range(run.start_epoch, cfg.train.epochs):
+        set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
+        run.sampler.set_epoch(epoch)
+        logs = train_one_epoch(run.model, run.train_loader, run.optimizer, loss_cfg, accelerator, cfg, epoch)
+        logs.update(validate(run.model, run.val_loader, loss_cfg, accelerator, run.split, cfg.train.channels_last))
+        logs["lr"] = run.optimizer.param_groups[0]["lr"]
+        run.scheduler.step()
+        if cfg.train.monitor not in logs:
+            raise KeyError(f"train.monitor={cfg.train.monitor!r} is not a logged value; choose one of {sorted(logs)}")
+        improved = run.stopper.step(logs[cfg.train.monitor], epoch)
+        run.history.append({**logs, "epoch": epoch})
+        _save_epoch(run, cfg, epoch, logs, improved)
+        stop = torch.tensor(float(run.stopper.should_stop), device=accelerator.device)
+        stopping = accelerator.reduce(stop, reduction="max").item() > 0  # all ranks agree
+        if on_epoch_end is not None:
+            on_epoch_end(EpochEnd(epoch, logs, improved, run.ckpt_dir, accelerator.is_main_process, stopping))
+        if stopping:
+            accelerator.print(f"early stop at epoch {epoch}: best epoch {run.stopper.best_epoch}")
+            break
+
+
+def _setup(cfg: JobConfig) -> _Run:
+    """Accelerator, data, model, optimiser, schedule, early stopping; the resumed state; the MLflow run."""
+    accelerator = build_accelerator(cfg, cfg.loss)
     # Fail before any work if the tracking server is unreachable (every rank checks, so none hangs).
     uri = resolve_tracking_uri(cfg.tracking.tracking_uri) if cfg.tracking.enabled else None
     if uri is not None:
         check_tracking_uri(uri)
-
     set_seed(cfg.train.seed)
     split, train_ds, val_ds = build_datasets(cfg)
     # Workers are re-created each epoch (not persistent) so that their seeds follow the epoch's seed.
@@ -282,7 +362,6 @@ def train(cfg: JobConfig) -> TrainResult:
     sampler = EpochShuffleSampler(len(train_ds), cfg.train.seed)
     train_loader = DataLoader(train_ds, batch_size=cfg.train.batch_size, sampler=sampler, **loader_kw)
     val_loader = DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False, **loader_kw)
-
     model = build_model(cfg, train_ds)
     if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
@@ -291,107 +370,106 @@ def train(cfg: JobConfig) -> TrainResult:
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     scheduler = build_scheduler(optimizer, cfg)  # stepped per epoch, so not prepared
     model, optimizer, train_loader, val_loader = accelerator.prepare(model, optimizer, train_loader, val_loader)
-
     stopper = EarlyStopping(cfg.train.patience, cfg.train.monitor_mode, cfg.train.min_delta)
-    history: list[dict[str, float]] = []
-    start_epoch, run_id = 0, None
-    resume = resume_path(cfg)
-    if resume is not None:
-        ckpt = load_checkpoint(resume)
-        if ckpt["optimizer"] is None:  # DeepSpeed: sharded model/optimizer state saved by accelerate
-            accelerator.load_state(str(resume.parent / "last_state"))
-        else:
-            accelerator.unwrap_model(model).load_state_dict(ckpt["model"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        stopper.load_state_dict(ckpt["early_stopping"])
-        history = list(ckpt["history"])
-        set_rng_state(ckpt["rng"])
-        start_epoch, run_id = ckpt["epoch"] + 1, ckpt.get("mlflow_run_id")
-        accelerator.print(f"resumed from {resume} at epoch {start_epoch}")
-
-    tracker = Tracker(  # a resumed run continues its MLflow run
+    out_dir = Path(cfg.train.output_dir)
+    run = _Run(
+        accelerator, model, optimizer, scheduler, sampler, train_loader, val_loader, split, stopper,
+        Tracker(False), out_dir, out_dir / "checkpoints",
+    )  # fmt: skip
+    run_id = _resume(cfg, run)
+    run.tracker = Tracker(  # a resumed run continues its MLflow run
         accelerator.is_main_process and cfg.tracking.enabled,
         uri,
         cfg.tracking.experiment,
         cfg.tracking.run_name,
         run_id,
+        cfg.tracking.parent_run_id,
     )
     if accelerator.is_main_process:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        save_config(cfg, out_dir / "config.yaml")
-        facts = system_facts(
-            accelerator.num_processes,
-            str(accelerator.device),
-            accelerator.mixed_precision,
-            str(accelerator.distributed_type),
-        )
-        if run_id is None:
-            tracker.log_params(flatten(cfg.to_dict()))
-        else:  # MLflow params are immutable: a resumed run keeps those it started with
-            tracker.set_tags({"resumed_at_epoch": start_epoch})
-        tracker.set_tags({"preset": cfg.loss.preset, "tool": cfg.data.tool, "encoder": cfg.model.encoder, **facts})
-        tracker.log_artifact(out_dir / "config.yaml")
+        _start_tracking(cfg, run, resumed=run_id is not None)
         accelerator.print(
             f"world size {accelerator.num_processes} ({accelerator.distributed_type}), device {accelerator.device}, "
             f"{len(train_ds)} train / {len(val_ds)} val frames, preset {cfg.loss.preset}"
         )
+    return run
 
-    for epoch in range(start_epoch, cfg.train.epochs):
-        set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
-        sampler.set_epoch(epoch)
-        logs = train_one_epoch(model, train_loader, optimizer, loss_cfg, accelerator, cfg, epoch)
-        logs.update(validate(model, val_loader, loss_cfg, accelerator, split, cfg.train.channels_last))
-        logs["lr"] = optimizer.param_groups[0]["lr"]
-        scheduler.step()
-        if cfg.train.monitor not in logs:
-            raise KeyError(f"train.monitor={cfg.train.monitor!r} is not a logged value; choose one of {sorted(logs)}")
-        improved = stopper.step(logs[cfg.train.monitor], epoch)
-        logs["epoch"] = epoch
-        history.append(logs)
-        accelerator.wait_for_everyone()
-        if accelerator.distributed_type == DistributedType.DEEPSPEED:
-            accelerator.save_state(str(ckpt_dir / "last_state"))  # collective: every rank writes its shard
-        model_state = accelerator.get_state_dict(model)  # collective under ZeRO: every rank takes part
-        if accelerator.is_main_process:
-            payload = checkpoint_payload(
-                accelerator, model_state, optimizer, scheduler, cfg, epoch, stopper, history, tracker.run_id
-            )
-            save_checkpoint(ckpt_dir / "last.pt", payload)
-            if improved:
-                save_checkpoint(ckpt_dir / "best.pt", payload)
-            tracker.log_metrics({k: v for k, v in logs.items() if k != "epoch"}, step=epoch)
-            (out_dir / "history.json").write_text(json.dumps(history, indent=1))
-            accelerator.print(
-                f"epoch {epoch}: train/loss {logs['train/loss']:.4f} val/loss {logs['val/loss']:.4f} "
-                f"val/trans {logs['val/trans_error_mm']:.2f} mm val/rot {logs['val/rot_error_deg']:.2f} deg"
-                + (" (best)" if improved else f" ({stopper.stale}/{stopper.patience} without improvement)")
-            )
-        stop = torch.tensor(float(stopper.should_stop), device=accelerator.device)
-        if accelerator.reduce(stop, reduction="max").item() > 0:  # all ranks agree
-            accelerator.print(f"early stop at epoch {epoch}: best epoch {stopper.best_epoch}")
-            break
-    accelerator.wait_for_everyone()
 
-    epochs_run = len(history)
-    result = TrainResult(
-        output_dir=str(out_dir),
-        world_size=accelerator.num_processes,
-        epochs_run=epochs_run,
-        best_epoch=stopper.best_epoch,
-        best_metric=stopper.best,
-        stopped_epoch=stopper.stopped_epoch,
+def _resume(cfg: JobConfig, run: _Run) -> str | None:
+    """Load ``train.resume``'s checkpoint into ``run`` (model, optimiser, schedule, early stopping, history, RNG);
+    returns the MLflow run id it was logging to (None when starting fresh)."""
+    resume = resume_path(cfg)
+    if resume is None:
+        return None
+    ckpt = load_checkpoint(resume)
+    if ckpt["optimizer"] is None:  # DeepSpeed: sharded model/optimizer state saved by accelerate
+        run.accelerator.load_state(str(resume.parent / "last_state"))
+    else:
+        run.accelerator.unwrap_model(run.model).load_state_dict(ckpt["model"])
+        run.optimizer.load_state_dict(ckpt["optimizer"])
+    run.scheduler.load_state_dict(ckpt["scheduler"])
+    run.stopper.load_state_dict(ckpt["early_stopping"])
+    run.history = list(ckpt["history"])
+    set_rng_state(ckpt["rng"])
+    run.start_epoch = ckpt["epoch"] + 1
+    run.accelerator.print(f"resumed from {resume} at epoch {run.start_epoch}")
+    return ckpt.get("mlflow_run_id")
+
+
+def _start_tracking(cfg: JobConfig, run: _Run, resumed: bool) -> None:
+    """Main process: the resolved config file, params (a new run) or a resume tag, tags, the config artifact."""
+    acc = run.accelerator
+    run.out_dir.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, run.out_dir / "config.yaml")
+    facts = system_facts(acc.num_processes, str(acc.device), acc.mixed_precision, str(acc.distributed_type))
+    if resumed:  # MLflow params are immutable: a resumed run keeps those it started with
+        run.tracker.set_tags({"resumed_at_epoch": run.start_epoch})
+    else:
+        run.tracker.log_params(flatten(cfg.to_dict()))
+    tags = {"preset": cfg.loss.preset, "tool": cfg.data.tool, "encoder": cfg.model.encoder, "seed": cfg.train.seed}
+    run.tracker.set_tags({**tags, **facts, **cfg.tracking.tags})
+    run.tracker.log_artifact(run.out_dir / "config.yaml")
+
+
+def _save_epoch(run: _Run, cfg: JobConfig, epoch: int, logs: dict[str, float], improved: bool) -> None:
+    """Checkpoints (``last``, and ``best`` on improvement), the epoch's metrics and history (main process)."""
+    acc = run.accelerator
+    acc.wait_for_everyone()
+    if acc.distributed_type == DistributedType.DEEPSPEED:
+        acc.save_state(str(run.ckpt_dir / "last_state"))  # collective: every rank writes its shard
+    model_state = acc.get_state_dict(run.model)  # collective under ZeRO: every rank takes part
+    if acc.is_main_process:
+        payload = checkpoint_payload(
+            acc, model_state, run.optimizer, run.scheduler, cfg, epoch, run.stopper, run.history, run.tracker.run_id
+        )
+        save_checkpoint(run.ckpt_dir / "last.pt", payload)
+        if improved:
+            save_checkpoint(run.ckpt_dir / "best.pt", payload)
+        run.tracker.log_metrics(logs, step=epoch)
+        (run.out_dir / "history.json").write_text(json.dumps(run.history, indent=1))
+        stopper = run.stopper
+        acc.print(
+            f"epoch {epoch}: train/loss {logs['train/loss']:.4f} val/loss {logs['val/loss']:.4f} "
+            f"val/trans {logs['val/trans_error_mm']:.2f} mm val/rot {logs['val/rot_error_deg']:.2f} deg"
+            + (" (best)" if improved else f" ({stopper.stale}/{stopper.patience} without improvement)")
+        )
+    acc.wait_for_everyone()  # every rank sees the checkpoint files before `on_epoch_end`
+
+
+def _result(cfg: JobConfig, run: _Run) -> TrainResult:
+    h = run.history
+    return TrainResult(
+        output_dir=str(run.out_dir),
+        world_size=run.accelerator.num_processes,
+        epochs_run=len(h),
+        best_epoch=run.stopper.best_epoch,
+        best_metric=run.stopper.best,
+        stopped_epoch=run.stopper.stopped_epoch,
         monitor=cfg.train.monitor,
-        samples_per_s=float(np.mean([h["perf/samples_per_s"] for h in history])) if history else 0.0,
-        data_wait_fraction=float(np.mean([h["perf/data_wait_fraction"] for h in history])) if history else 0.0,
-        run_id=tracker.run_id,
-        history=history,
+        samples_per_s=float(np.mean([e["perf/samples_per_s"] for e in h])) if h else 0.0,
+        data_wait_fraction=float(np.mean([e["perf/data_wait_fraction"] for e in h])) if h else 0.0,
+        run_id=run.tracker.run_id,
+        history=h,
     )
-    if accelerator.is_main_process:
-        _finish(cfg, result, tracker, out_dir, ckpt_dir, accelerator.device)
-    accelerator.wait_for_everyone()
-    accelerator.end_training()
-    return result
 
 
 def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path, ckpt_dir: Path, device) -> None:
@@ -427,8 +505,10 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
             tracker.log_metrics(report.flat_metrics(), step=result.epochs_run)
             for path in report.files():
                 tracker.log_artifact(path, "results")
-        if cfg.tracking.log_checkpoint and best.is_file():
-            tracker.log_artifact(best, "checkpoints")
+        if best.is_file():  # the checkpoint's location always; the file itself when asked (sweeps keep it local)
+            tracker.set_tags({"best_checkpoint": str(best.resolve())})
+            if cfg.tracking.log_checkpoint:
+                tracker.log_artifact(best, "checkpoints")
     except BaseException:
         status = "FAILED"
         raise

@@ -82,7 +82,8 @@ def system_facts(world_size: int, device: str, mixed_precision: str, distributed
 
 class Tracker:
     """A thin MLflow run: params, per-step metrics, tags, artifacts. ``enabled=False`` makes every call a no-op.
-    ``run_id`` continues an existing run (a resumed training)."""
+    ``run_id`` continues an existing run (a resumed training); ``parent_run_id`` nests a new run under a parent
+    (a sweep's trial under the sweep's run)."""
 
     def __init__(
         self,
@@ -91,6 +92,7 @@ class Tracker:
         experiment: str = "pico",
         run_name: str | None = None,
         run_id: str | None = None,
+        parent_run_id: str | None = None,
     ):
         self.enabled = enabled
         self.run_id: str | None = None
@@ -106,7 +108,7 @@ class Tracker:
         if run_id is not None:  # continue a resumed run
             self.run_id = mlflow.start_run(run_id=run_id).info.run_id
         else:
-            self.run_id = mlflow.start_run(run_name=run_name).info.run_id
+            self.run_id = mlflow.start_run(run_name=run_name, parent_run_id=parent_run_id).info.run_id
 
     def log_params(self, params: dict[str, Any]) -> None:
         if self.enabled:
@@ -125,6 +127,13 @@ class Tracker:
         if self.enabled and Path(path).exists():
             self._mlflow.log_artifact(str(path), artifact_path=artifact_path)
 
+    def fail(self, error: BaseException) -> None:
+        """End the run as FAILED with an ``error`` tag saying what went wrong (one line)."""
+        if self.enabled and self.run_id is not None:
+            text = " ".join(str(error).split()) or type(error).__name__
+            self.set_tags({"error": f"{type(error).__name__}: {text}"[:4000]})
+            self.end("FAILED")
+
     def end(self, status: str = "FINISHED") -> None:
         if self.enabled and self.run_id is not None:
             self._mlflow.end_run(status=status)
@@ -132,15 +141,23 @@ class Tracker:
 
 
 class MlflowServer:
-    """A local ``mlflow server`` (subprocess) on 127.0.0.1 with a sqlite backend and a local artifact store under
-    ``root``: what a sweep starts when MLFLOW_TRACKING_URI is not a server, so that trials in separate processes
-    log through HTTP instead of writing one sqlite file concurrently.
+    """A local ``mlflow server`` (subprocess) on 127.0.0.1: what a sweep starts when MLFLOW_TRACKING_URI is not a
+    server, so that trials in separate processes log through HTTP instead of writing one sqlite file concurrently.
 
-    ``with MlflowServer(root) as server: server.uri`` — the server stops on exit (or ``stop()``).
+    ``root`` holds the server's log and artifacts (``root/mlartifacts``); the backend store is
+    ``backend_store_uri`` (default ``sqlite:///root/mlflow.db``). ``with MlflowServer(root) as server:
+    server.uri`` — the server stops on exit (or ``stop()``).
     """
 
-    def __init__(self, root: str | Path, port: int | None = None, startup_timeout_s: float = 120.0):
+    def __init__(
+        self,
+        root: str | Path,
+        port: int | None = None,
+        backend_store_uri: str | None = None,
+        startup_timeout_s: float = 120.0,
+    ):
         self.root = Path(root).resolve()
+        self.backend_store_uri = backend_store_uri or f"sqlite:///{self.root / 'mlflow.db'}"
         self.port = port or _free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         self.startup_timeout_s = startup_timeout_s
@@ -162,16 +179,16 @@ class MlflowServer:
             "--workers",
             "1",
             "--backend-store-uri",
-            f"sqlite:///{self.root / 'mlflow.db'}",
+            self.backend_store_uri,
             "--artifacts-destination",
-            str(self.root / "artifacts"),
+            str(self.root / "mlartifacts"),
         ]
-        self._log = open(self.root / "server.log", "w")  # noqa: SIM115 - closed in stop()
+        self._log = open(self.root / "mlflow-server.log", "w")  # noqa: SIM115 - closed in stop()
         self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root)
         deadline = time.monotonic() + self.startup_timeout_s
         while time.monotonic() < deadline:
             if self._proc.poll() is not None:
-                log = self.root / "server.log"
+                log = self.root / "mlflow-server.log"
                 raise TrackingUnavailable(
                     f"mlflow server exited with code {self._proc.returncode} ({log}): {self.log_tail()}"
                 )
@@ -184,7 +201,7 @@ class MlflowServer:
         raise TrackingUnavailable(f"mlflow server on {self.uri} did not answer within {self.startup_timeout_s:.0f} s")
 
     def log_tail(self, chars: int = 2000) -> str:
-        path = self.root / "server.log"
+        path = self.root / "mlflow-server.log"
         return path.read_text()[-chars:] if path.is_file() else ""
 
     def stop(self) -> None:
