@@ -1,0 +1,89 @@
+"""What a sweep costs beyond its trials: the smoke ablation grid on a local Ray, as JSON.
+
+Runs the six presets × LND × 1 seed on ``configs/smoke.yaml`` (as ``sweeps/ablation.py --smoke``) through a local
+MLflow server, and compares the sweep's wall time with its trials' own training time (each trial measures the
+`train` call it makes: data, model, epochs, checkpoints, evaluation). With ``slots`` trials running at once,
+
+    overhead = (wall × slots − Σ trial time) / Σ trial time
+
+is the share of the trials' time spent on Ray start-up, scheduling, actor start, Tune's checkpoint copies,
+reporting and the report. Goal (issue 8): under 15 % here.
+
+    python benchmarks/sweep_overhead.py [--data DIR] [--epochs 2] [--cpus 2] [overrides ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from _results import write_result
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=None, help="a synthetic root (default: write a small one)")
+    parser.add_argument("--cpus", type=int, default=2, help="CPUs of the local Ray = trials at once")
+    parser.add_argument("--epochs", type=int, default=None, help="train.epochs (default: the smoke config's)")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "sweep_overhead.json"))
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args()
+
+    from pico_dist.sweep.cli import prepare_smoke_data
+    from pico_dist.sweep.driver import SweepOptions, run_sweep
+    from pico_dist.sweep.report import records_from_trials, write_report
+    from pico_dist.sweep.space import ABLATION_PRESETS, ablation_space
+
+    work = Path(tempfile.mkdtemp(prefix="pico_sweep_overhead_"))
+    data = Path(args.data) if args.data else work / "data"
+    prepare_smoke_data(str(data))
+    overrides = [*args.overrides, *([f"train.epochs={args.epochs}"] if args.epochs else [])]
+    opts = SweepOptions(
+        name="overhead",
+        config=str(ROOT / "configs" / "smoke.yaml"),
+        overrides=overrides,
+        data_root=str(data),
+        out_root=str(work / "sweeps"),
+        num_cpus=args.cpus,
+        gpus_per_trial=0.0,
+        cpus_per_trial=1.0,
+        tracking_uri=f"sqlite:///{work / 'mlflow.db'}",
+    )
+
+    def report(result) -> None:
+        write_report(records_from_trials([asdict(r) for r in result.rows]), result.sweep_dir)
+
+    t0 = time.perf_counter()
+    result = run_sweep(opts, ablation_space(list(ABLATION_PRESETS), ["LND"], [0]), on_done=report)
+    wall = time.perf_counter() - t0
+    trial_s = [float(r.metrics["train_s"]) for r in result.rows]
+    slots = min(args.cpus, len(trial_s))
+    total = sum(trial_s)
+    write_result(
+        {
+            "what": "smoke ablation grid (6 presets x LND x 1 seed) on a local Ray: sweep wall time vs its trials",
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
+            "slots": slots,
+            "trials": len(trial_s),
+            "wall_s": round(wall, 1),
+            "trial_s": [round(t, 1) for t in trial_s],
+            "sum_trial_s": round(total, 1),
+            "overhead_fraction": round((wall * slots - total) / total, 3),
+            "goal": "< 0.15",
+            "per_trial_status": [r.status for r in result.rows],
+            "epochs": json.loads(json.dumps(overrides)),
+        },
+        args.out,
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,282 @@
+"""A sweep from start to end: Ray, the MLflow tracking server and parent run, the Tuner, the summary of trials.
+
+Ray: ``address=None`` starts a local Ray (``num_cpus`` of this machine, or fewer); ``"auto"`` (or ``ray://…``, or
+``$RAY_ADDRESS``) joins a running cluster, which is what ``ray submit`` and ``ray start --head`` give.
+
+MLflow: trials are separate processes, so they log through a tracking server, never to one sqlite file at once.
+When ``$MLFLOW_TRACKING_URI`` (or the given URI) is an http(s) server it is used; otherwise the sweep starts a local
+``mlflow server`` on the sqlite file the training would have used (`resolve_tracking_uri`), so the sweep's runs sit
+beside the others. One parent run per sweep (its id kept in ``sweep.json`` so ``--resume`` continues it); each
+trial is a child run.
+
+Layout of ``<out_root>/<name>/``: ``sweep.json`` (options, parent run), ``tune/`` (Tune's experiment state,
+restorable), ``trials/<trial_id>/`` (each trial's run: checkpoints, eval, history, trial.json), ``trials.json``
+(one row per trial: params, status, error, metrics) and the report files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pico_dist.sweep.trial import TrialSpec, run_trial
+from pico_dist.train.tracking import MlflowServer, check_tracking_uri, resolve_tracking_uri
+
+
+@dataclass
+class SweepOptions:
+    """How a sweep runs (the entry scripts' flags). Paths are resolved to absolute ones before Ray starts."""
+
+    name: str
+    config: str
+    overrides: list[str] = field(default_factory=list)
+    data_root: str | None = None
+    out_root: str = "runs/sweeps"
+    address: str | None = None
+    num_cpus: int | None = None
+    gpus_per_trial: float = 1.0
+    cpus_per_trial: float = 1.0
+    max_concurrent: int | None = None
+    max_failures: int = 2
+    checkpoint_every: int = 1
+    resume: bool = False
+    retry_errored: bool = False
+    tracking_uri: str | None = None
+    experiment: str = "pico-sweep"
+    storage_path: str | None = None  # Tune's storage: a shared folder or s3:// on a multi-node cluster
+    tags: dict[str, str] = field(default_factory=dict)
+    stop: dict[str, float] | None = None  # Tune's stop criteria per trial, e.g. {"training_iteration": 3}
+
+    @property
+    def sweep_dir(self) -> Path:
+        return (Path(self.out_root) / self.name).resolve()
+
+
+@dataclass
+class TrialRow:
+    """One trial's outcome: params, Tune status, error (None unless it failed for good), the last reported
+    metrics and the trial's folder."""
+
+    trial_id: str
+    params: dict[str, Any]
+    status: str
+    error: str | None
+    metrics: dict[str, Any]
+    path: str
+
+
+@dataclass
+class SweepResult:
+    """The sweep's folder, MLflow parent run and URI (``browse``: how to open the runs afterwards), one row per
+    trial, wall time and the Tune ResultGrid."""
+
+    sweep_dir: Path
+    parent_run_id: str | None
+    tracking_uri: str | None
+    rows: list[TrialRow]
+    wall_s: float
+    browse: str = ""
+    results: Any = None
+
+
+# ---------------------------------------------------------------------------------------------- tracking
+
+
+@contextmanager
+def tracking_server(uri: str | None) -> Iterator[tuple[str, str]]:
+    """(the http(s) tracking URI trials log to, how to browse the runs afterwards): ``uri`` (or
+    $MLFLOW_TRACKING_URI) when it is a server, else a local ``mlflow server`` on that sqlite store (started here,
+    stopped on exit; browse it with ``mlflow ui --backend-store-uri <store>``)."""
+    resolved = resolve_tracking_uri(uri)
+    check_tracking_uri(resolved)
+    if resolved.startswith(("http://", "https://")):
+        yield resolved, resolved
+        return
+    if not resolved.startswith("sqlite:///"):
+        raise ValueError(f"tracking URI {resolved}: a sweep needs an http(s) server or a sqlite:/// store to serve")
+    db = Path(resolved.removeprefix("sqlite:///"))
+    with MlflowServer(db.parent, backend_store_uri=resolved) as server:
+        yield server.uri, f"mlflow ui --backend-store-uri {resolved}"
+
+
+def start_parent_run(uri: str, experiment: str, name: str, run_id: str | None, tags: dict[str, str]) -> str:
+    """The sweep's parent MLflow run (a new one, or ``run_id`` continued); returns its id. Not left active."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    if run_id is not None:
+        client.update_run(run_id, status="RUNNING")
+        return run_id
+    exp = client.get_experiment_by_name(experiment)
+    exp_id = exp.experiment_id if exp is not None else client.create_experiment(experiment)
+    run = client.create_run(exp_id, run_name=name, tags={"sweep": "true", **tags})
+    return run.info.run_id
+
+
+# ---------------------------------------------------------------------------------------------- ray and tune
+
+
+def init_ray(address: str | None, num_cpus: int | None) -> None:
+    """Join ``address`` (``auto``, ``host:port``, ``ray://…``; or $RAY_ADDRESS) or start a local Ray."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if ray.is_initialized():
+        return
+    kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
+    if address is None:
+        ray.init(num_cpus=num_cpus, **kw)
+    else:
+        ray.init(address=address, **kw)
+
+
+def trial_resources(opts: SweepOptions, workers_per_trial: int) -> dict[str, float]:
+    """Resources of one trial's own process: the whole trial (1 worker), or just the driver of a TorchTrainer whose
+    workers ask for their own."""
+    import torch
+
+    if workers_per_trial > 1:
+        return {"cpu": 0.5}
+    gpus = opts.gpus_per_trial if torch.cuda.is_available() or opts.address else 0.0
+    return {"cpu": opts.cpus_per_trial, "gpu": gpus}
+
+
+def build_tuner(
+    opts: SweepOptions,
+    spec: TrialSpec,
+    param_space: dict[str, Any],
+    tune_config_kw: dict[str, Any],
+    workers_per_trial: int,
+):
+    """A new Tuner, or the interrupted sweep's (``opts.resume``) restored from ``tune/`` with its finished trials."""
+    from ray import tune
+
+    trainable = tune.with_resources(
+        tune.with_parameters(run_trial, spec=spec), trial_resources(opts, workers_per_trial)
+    )
+    storage = opts.storage_path or str(opts.sweep_dir / "tune")
+    experiment_path = f"{storage.rstrip('/')}/{opts.name}"
+    if opts.resume:
+        if not tune.Tuner.can_restore(experiment_path):
+            raise FileNotFoundError(f"{experiment_path}: no sweep to resume there (run it without --resume first)")
+        return tune.Tuner.restore(experiment_path, trainable, resume_unfinished=True, resume_errored=opts.retry_errored)
+    return tune.Tuner(
+        trainable,
+        param_space=param_space,
+        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, **tune_config_kw),
+        run_config=tune.RunConfig(
+            name=opts.name,
+            storage_path=storage,
+            failure_config=tune.FailureConfig(max_failures=opts.max_failures),
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+            stop=opts.stop,
+            verbose=1,
+        ),
+    )
+
+
+def rows_of(results) -> list[TrialRow]:
+    """One `TrialRow` per trial of a Tune ResultGrid."""
+    rows = []
+    for r in results:
+        metrics = dict(r.metrics or {})
+        params = {k: v for k, v in (r.config or {}).items()}
+        error = None if r.error is None else f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
+        status = "ERROR" if r.error is not None else ("TERMINATED" if "done_epochs" in metrics else "STOPPED")
+        trial_id = str(metrics.get("trial_id") or Path(r.path).name)
+        rows.append(TrialRow(trial_id, params, status, error, _plain(metrics), str(r.path)))
+    return rows
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, int | float | str | bool) or v is None:
+            out[k] = v
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- the sweep
+
+
+def run_sweep(
+    opts: SweepOptions,
+    param_space: dict[str, Any],
+    tune_config_kw: dict[str, Any] | None = None,
+    workers_per_trial: int = 1,
+    spec_extra: dict[str, Any] | None = None,
+    on_done: Callable[[SweepResult], None] | None = None,
+) -> SweepResult:
+    """Run (or resume) a sweep of `run_trial` over ``param_space``; returns every trial's outcome.
+
+    ``tune_config_kw`` goes to `TuneConfig` (metric, mode, search_alg, scheduler, num_samples);
+    ``on_done`` (the report) runs before the parent run and the tracking server close.
+    """
+    start = time.perf_counter()
+    sweep_dir = opts.sweep_dir
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    state_file = sweep_dir / "sweep.json"
+    previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
+    sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
+    with tracking_server(opts.tracking_uri) as (uri, browse):
+        parent = start_parent_run(uri, opts.experiment, opts.name, previous.get("parent_run_id"), opts.tags)
+        state = {"sweep_id": sweep_id, "parent_run_id": parent, "tracking_uri": uri, "options": asdict(opts)}
+        state_file.write_text(json.dumps(state, indent=1, default=str))
+        spec = TrialSpec(
+            config=str(Path(opts.config).resolve()),
+            overrides=tuple(opts.overrides),
+            data_root=str(Path(opts.data_root).resolve()) if opts.data_root else None,
+            sweep_dir=str(sweep_dir),
+            sweep_id=sweep_id,
+            tracking_uri=uri,
+            experiment=opts.experiment,
+            parent_run_id=parent,
+            workers_per_trial=workers_per_trial,
+            gpus_per_worker=1.0 if opts.gpus_per_trial > 0 and workers_per_trial > 1 else 0.0,
+            cpus_per_worker=opts.cpus_per_trial,
+            checkpoint_every=opts.checkpoint_every,
+            **(spec_extra or {}),
+        )
+        init_ray(opts.address, opts.num_cpus)
+        status = "FAILED"
+        try:
+            results = build_tuner(opts, spec, param_space, tune_config_kw or {}, workers_per_trial).fit()
+            rows = rows_of(results)
+            close_unfinished_children(uri, parent)
+            result = SweepResult(sweep_dir, parent, uri, rows, time.perf_counter() - start, browse, results)
+            (sweep_dir / "trials.json").write_text(json.dumps([asdict(r) for r in rows], indent=1, default=str))
+            if on_done is not None:
+                on_done(result)
+            status = "FINISHED"
+        finally:
+            _end_parent(uri, parent, status)
+    result.wall_s = time.perf_counter() - start
+    return result
+
+
+def close_unfinished_children(uri: str, parent_run_id: str) -> list[str]:
+    """Mark the child runs still RUNNING as KILLED (tag ``stopped``): trials that Tune stopped early or whose process
+    died before they could close their run. Returns their ids."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    parent = client.get_run(parent_run_id)
+    query = f"tags.mlflow.parentRunId = '{parent_run_id}' and attributes.status = 'RUNNING'"
+    ids = [r.info.run_id for r in client.search_runs([parent.info.experiment_id], query, max_results=5000)]
+    for run_id in ids:
+        client.set_tag(run_id, "stopped", "by the scheduler, or its process ended without closing the run")
+        client.set_terminated(run_id, status="KILLED")
+    return ids
+
+
+def _end_parent(uri: str, run_id: str, status: str) -> None:
+    from mlflow import MlflowClient
+
+    MlflowClient(uri).set_terminated(run_id, status=status)

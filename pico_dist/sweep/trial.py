@@ -1,0 +1,210 @@
+"""One Ray Tune trial = one run of `pico_dist.train.loop.train`, the function ``train.py`` runs.
+
+The trial's params are dotted config keys (`pico_dist.sweep.space`); they override the sweep's base config. The
+run writes to ``<sweep_dir>/trials/<trial_id>/`` (stable across retries) and reports every epoch's metrics to
+Tune, with its checkpoint folder (``last.pt``, ``best.pt``) every ``checkpoint_every`` epochs. A retried trial
+(its process killed, FailureConfig) resumes from ``last.pt`` — found in its folder, or restored from Tune's
+checkpoint on another node — instead of starting at epoch 0. Early stopping happens inside the loop
+(``train.patience``, all ranks agree), so the trial ends on its own and frees its resources.
+
+With ``workers_per_trial > 1`` the trial is a Ray Train V2 `TorchTrainer` whose workers each run `train` (Ray
+Train sets up torch.distributed; the Accelerator joins it, ``cpu=True`` on CPU-only nodes); rank 0 reports.
+
+The last report of a finished trial carries its test metrics (``test/<SPLIT>/<metric>``) and ``done_epochs``.
+``trial.json`` in the trial's folder records the attempt's pid, node and host (the tests kill and place trials by
+it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pico_dist.sweep.space import objective_value, overrides_of, trial_label
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What every trial of a sweep shares: the base config and overrides, data root, where runs go, tracking.
+
+    ``tracking_uri`` must be a server (trials log concurrently); ``parent_run_id`` the sweep's MLflow run.
+    """
+
+    config: str
+    overrides: tuple[str, ...] = ()
+    data_root: str | None = None
+    sweep_dir: str = "runs/sweeps/sweep"
+    sweep_id: str = "sweep"
+    tracking_uri: str | None = None
+    experiment: str = "pico-sweep"
+    parent_run_id: str | None = None
+    workers_per_trial: int = 1
+    gpus_per_worker: float = 0.0
+    cpus_per_worker: float = 1.0
+    checkpoint_every: int = 1
+    objective: dict[str, float] | None = None  # reported as ``objective`` every epoch (`space.parse_objective`)
+    log_checkpoints: bool = False  # upload each trial's best.pt to MLflow (else its path is a tag)
+    extra_tags: dict[str, str] = field(default_factory=dict)
+
+
+def trial_overrides(spec: TrialSpec, params: dict[str, Any], out_dir: Path, trial_id: str) -> list[str]:
+    """The dotted overrides of one trial: the sweep's, the trial's params, where it writes and logs."""
+    tracking = ["tracking.enabled=false"]
+    if spec.tracking_uri:
+        tracking = [
+            "tracking.enabled=true",
+            f"tracking.tracking_uri={spec.tracking_uri}",
+            f"tracking.experiment={spec.experiment}",
+            f"tracking.run_name={trial_label(params)}",
+            f"tracking.tags.sweep_id={spec.sweep_id}",
+            f"tracking.tags.trial_id={trial_id}",
+            f"tracking.log_checkpoint={str(spec.log_checkpoints).lower()}",
+        ]
+        if spec.parent_run_id:
+            tracking.append(f"tracking.parent_run_id={spec.parent_run_id}")
+        tracking += [f"tracking.tags.{k}={v}" for k, v in spec.extra_tags.items()]
+    data = [f"data.root={spec.data_root}"] if spec.data_root else []
+    return [
+        *spec.overrides,
+        *data,
+        *overrides_of(params),
+        f"train.output_dir={out_dir}",
+        "train.resume=auto",
+        *tracking,
+    ]
+
+
+def _restore_tune_checkpoint(ckpt_dir: Path) -> bool:
+    """Copy Tune's latest checkpoint of this trial into ``ckpt_dir`` when the folder has no ``last.pt`` (a retry on
+    another node); True when one was restored."""
+    from ray import tune
+
+    if (ckpt_dir / "last.pt").is_file():
+        return False
+    checkpoint = tune.get_checkpoint()
+    if checkpoint is None:
+        return False
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    with checkpoint.as_directory() as src:
+        shutil.copytree(src, ckpt_dir, dirs_exist_ok=True)
+    return True
+
+
+def _write_trial_json(out_dir: Path, trial_id: str, params: dict[str, Any], restored: bool) -> None:
+    import ray
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    info = {
+        "trial_id": trial_id,
+        "params": params,
+        "pid": os.getpid(),
+        "node_id": ray.get_runtime_context().get_node_id(),
+        "hostname": socket.gethostname(),
+        "started": time.time(),
+        "resumed_from_checkpoint": (out_dir / "checkpoints" / "last.pt").is_file(),
+        "restored_from_tune": restored,
+    }
+    (out_dir / "trial.json").write_text(json.dumps(info, indent=1, default=str))
+
+
+def _final_metrics(result) -> dict[str, float]:
+    """The test metrics of a finished run, ``test/<SPLIT>/<metric>``, and how many epochs it ran."""
+    out: dict[str, float] = {"done_epochs": float(result.epochs_run), "best_epoch": float(result.best_epoch)}
+    for key, sides in result.evaluation.items():
+        out.update({f"test/{key}/{k}": float(v) for k, v in sides["ours"].items()})
+        out.update({f"baseline/{key}/{k}": float(v) for k, v in sides["baseline"].items()})
+    best = next((h for h in result.history if h.get("epoch") == result.best_epoch), None)
+    if best is not None:
+        out.update({f"best/{k}": float(v) for k, v in best.items() if k != "epoch"})
+    return out
+
+
+def run_trial(params: dict[str, Any], spec: TrialSpec) -> None:
+    """The Tune function trainable: one `train` run with ``params`` on top of ``spec``."""
+    from ray import tune
+
+    trial_id = tune.get_context().get_trial_id()
+    out_dir = Path(spec.sweep_dir) / "trials" / trial_id
+    restored = _restore_tune_checkpoint(out_dir / "checkpoints")
+    _write_trial_json(out_dir, trial_id, params, restored)
+    overrides = trial_overrides(spec, params, out_dir, trial_id)
+    if spec.workers_per_trial > 1:
+        _run_distributed(overrides, spec, out_dir)
+    else:
+        _train_and_report(spec.config, overrides, spec.checkpoint_every, spec.objective, report=tune.report)
+
+
+def _train_and_report(
+    config: str, overrides: list[str], checkpoint_every: int, objective: dict[str, float] | None, report
+) -> None:
+    """`train` with an ``on_epoch_end`` that calls ``report(metrics, checkpoint=...)``: ``tune.report`` in a
+    single-process trial, ``ray.train.report`` on every worker of a distributed one (rank 0 with the checkpoint)."""
+    from ray.tune import Checkpoint
+
+    from pico_dist.train.config import load_config
+    from pico_dist.train.loop import EpochEnd, train
+
+    cfg = load_config(config, overrides)
+
+    def on_epoch_end(e: EpochEnd) -> None:
+        metrics = {**e.logs, "epoch": float(e.epoch), "improved": float(e.improved)}
+        if objective:
+            metrics["objective"] = objective_value(objective, e.logs)
+        due = checkpoint_every > 0 and ((e.epoch + 1) % checkpoint_every == 0 or e.stopping)
+        checkpoint = Checkpoint.from_directory(str(e.checkpoint_dir)) if due and e.is_main_process else None
+        report(metrics, checkpoint=checkpoint)
+
+    start = time.perf_counter()
+    result = train(cfg, on_epoch_end=on_epoch_end)
+    final = {**_final_metrics(result), "train_s": time.perf_counter() - start}
+    if objective:  # the best epoch's value, so that a search that reads the last result sees the run's best
+        best = {k.removeprefix("best/"): v for k, v in final.items() if k.startswith("best/")}
+        final["objective"] = objective_value(objective, best)
+    report(final, checkpoint=None)
+
+
+def _worker_loop(config: dict[str, Any]) -> None:
+    """A Ray Train worker: the same `train`, reporting through ``ray.train.report`` (every rank, rank 0's
+    metrics and checkpoint reach Tune through `TuneReportCallback`)."""
+    import ray.train
+
+    _train_and_report(
+        config["config"], config["overrides"], config["checkpoint_every"], config["objective"], report=ray.train.report
+    )
+
+
+def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path) -> None:
+    """A trial with several workers: a Ray Train V2 `TorchTrainer` launched from this Tune trial."""
+    import ray.train
+    from ray.train.torch import TorchTrainer
+    from ray.tune.integration.ray_train import TuneReportCallback
+
+    use_gpu = spec.gpus_per_worker > 0
+    resources = {"CPU": spec.cpus_per_worker, **({"GPU": spec.gpus_per_worker} if use_gpu else {})}
+    trainer = TorchTrainer(
+        _worker_loop,
+        train_loop_config={
+            "config": spec.config,
+            "overrides": overrides,
+            "checkpoint_every": spec.checkpoint_every,
+            "objective": spec.objective,
+        },
+        scaling_config=ray.train.ScalingConfig(
+            num_workers=spec.workers_per_trial, use_gpu=use_gpu, resources_per_worker=resources
+        ),
+        run_config=ray.train.RunConfig(
+            name=f"{out_dir.name}-train", storage_path=str(out_dir.parent.resolve()), callbacks=[TuneReportCallback()]
+        ),
+    )
+    trainer.fit()
+
+
+def spec_dict(spec: TrialSpec) -> dict[str, Any]:
+    """The spec as plain values (for sweep.json)."""
+    return asdict(spec)

@@ -1,0 +1,73 @@
+"""The paper's ablation (Table 2) as a Ray Tune grid: presets × tools × seeds, each trial `train.py`'s training.
+
+    python sweeps/ablation.py --data /data/SurgRIPE [--config configs/paper.yaml] [section.key=value ...]
+    python sweeps/ablation.py --address auto --data /data/SurgRIPE          # on a running Ray cluster
+    ray submit sweeps/cluster.yaml sweeps/ablation.py -- --address auto --data /data/SurgRIPE
+    python sweeps/ablation.py --smoke --data data/smoke                    # 6 presets × LND × 1 seed, CPU, minutes
+    python sweeps/ablation.py --resume --name NAME --data ...              # continue an interrupted sweep
+
+Writes runs/sweeps/<name>/ (trials, Tune state, trials.json, ablation.md/.csv/.png) and one MLflow parent run
+with a child run per trial. Run with --help for every option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # `ray submit` runs this file from a temporary folder
+
+from pico_dist.sweep.cli import add_common_arguments, options_from, prepare_smoke_data  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    from pico_dist.errors import run_reporting_errors
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__)
+    add_common_arguments(parser, default_name="ablation")
+    parser.add_argument("--presets", nargs="+", default=None, help="default: the six of Table 2 and full-soft")
+    parser.add_argument("--tools", nargs="+", default=None, help="default: LND MBF (smoke: LND)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 3; smoke: 1)")
+    args = parser.parse_args(argv)
+    return run_reporting_errors(lambda: _run(args), debug=args.debug)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pico_dist.sweep.driver import run_sweep
+    from pico_dist.sweep.report import log_report, records_from_trials, write_report
+    from pico_dist.sweep.space import ABLATION_PRESETS, ablation_space
+
+    opts = options_from(args, ROOT)
+    presets = args.presets or list(ABLATION_PRESETS)
+    tools = args.tools or (["LND"] if args.smoke else ["LND", "MBF"])
+    seeds = list(range(args.seeds if args.seeds is not None else (1 if args.smoke else 3)))
+    if args.smoke:
+        prepare_smoke_data(opts.data_root)
+    opts.tags = {"grid": f"presets={','.join(presets)} tools={','.join(tools)} seeds={len(seeds)}"}
+
+    def report(result) -> None:
+        from dataclasses import asdict
+
+        records = records_from_trials([asdict(r) for r in result.rows])
+        files = write_report(records, result.sweep_dir)
+        log_report(result.tracking_uri, result.parent_run_id, files)
+        print((result.sweep_dir / "ablation.md").read_text())
+
+    result = run_sweep(
+        opts,
+        ablation_space(presets, tools, seeds),
+        workers_per_trial=args.workers_per_trial,
+        on_done=report,
+    )
+    failed = [r for r in result.rows if r.error]
+    print(
+        f"sweep {opts.name}: {len(result.rows)} trials ({len(failed)} failed) in {result.wall_s:.0f} s; "
+        f"report {result.sweep_dir / 'ablation.md'}; MLflow parent run {result.parent_run_id} ({result.browse})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
