@@ -15,15 +15,25 @@ smallest rotation taking the optical axis to that ray (`crop_rotation`). A crop-
 picture of the tool at the same allocentric rotation wherever the crop lies in the image, whereas the camera
 rotation of that picture changes with the ray (up to ~25° across a SurgRIPE frame).
 
-`crop_decoding` gives the two per-crop factors (``z_to_mm``, ``R_crop``) for either option; `compose_pose` is the
-one function that turns the network's (R_net, xy, z) and the crop into the camera pose [R|t] (`decode_pose`
-computes the factors first): training, evaluation, export and inference all call it.
+`crop_decoding` gives the two per-crop factors (``z_to_mm``, ``R_crop``) for either option; `compose_pose` turns
+the network's (R_net, xy, z) and the crop into the camera pose [R|t] (`decode_pose` computes the factors first).
+`predicted_pose` is the one function from the network's *outputs* and a crop (`crop_frame`, or a `PICODataset`
+batch, which carries the same keys) to the 3x4 camera pose: training, evaluation, export and inference all call it.
+It takes the outputs of the PyTorch network (``R``) and of the exported ONNX graph, which has no SVD and gives the
+raw 9 rotation values (``rot_raw``, projected here).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 from torch import Tensor
+
+from pico_dist.geometry.rotations import project_to_so3, rotation_6d_to_matrix
+
+#: The keys of a crop (`crop_frame`; a `PICODataset` item has them too) that `predicted_pose` reads.
+CROP_KEYS = ("K_full", "box", "z_to_mm", "R_crop")
 
 
 def crop_resize_ratio(box: Tensor, out_size: tuple[int, int]) -> Tensor:
@@ -154,3 +164,38 @@ def decode_pose(
     """Inverse of `encode_pose`: the network's (R_net, xy, z) for crop ``box`` -> camera pose P (...,3,4) mm."""
     z_to_mm, R_crop = crop_decoding(K, box, out_size, scale_invariant_z, allocentric)
     return compose_pose(R_net, xy, z, K, box, z_to_mm, R_crop)
+
+
+def crop_frame(
+    K: Tensor,
+    box: Tensor,
+    out_size: tuple[int, int] = (224, 224),
+    scale_invariant_z: bool = False,
+    allocentric: bool = False,
+) -> dict[str, Tensor]:
+    """What `predicted_pose` needs to know of a crop: ``K_full`` (...,3,3) of the full image, ``box`` (...,4), and its
+    decoding factors ``z_to_mm`` (...) and ``R_crop`` (...,3,3) (`crop_decoding`) — the keys of a dataset item."""
+    z_to_mm, R_crop = crop_decoding(K, box, out_size, scale_invariant_z, allocentric)
+    return {"K_full": K, "box": box, "z_to_mm": z_to_mm, "R_crop": R_crop}
+
+
+def network_rotation(out: Mapping[str, Tensor]) -> Tensor:
+    """R_net (...,3,3) from the network's outputs: ``R`` when present (the PyTorch network; the 6D head's ONNX
+    graph), else the raw values ``rot_raw`` projected to SO(3): (...,9) by SVD with det +1 (the 9D head's ONNX
+    graph, as ONNX has no SVD), (...,6) by Gram-Schmidt."""
+    if "R" in out:
+        return out["R"]
+    raw = out["rot_raw"]
+    if raw.shape[-1] == 9:
+        return project_to_so3(raw.reshape(*raw.shape[:-1], 3, 3))
+    if raw.shape[-1] == 6:
+        return rotation_6d_to_matrix(raw)
+    raise ValueError(f"rot_raw must have 9 (9d head) or 6 (6d head) values, got shape {tuple(raw.shape)}")
+
+
+def predicted_pose(out: Mapping[str, Tensor], crop: Mapping[str, Tensor]) -> Tensor:
+    """Camera pose P_pred (...,3,4) [R|t], t in mm, from the network's outputs (``R`` or ``rot_raw``, ``xy`` (...,2),
+    ``z`` (...)) for ``crop`` (`CROP_KEYS`: a `crop_frame`, or a dataset batch)."""
+    return compose_pose(
+        network_rotation(out), out["xy"], out["z"], crop["K_full"], crop["box"], crop["z_to_mm"], crop["R_crop"]
+    )

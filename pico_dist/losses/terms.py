@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from pico_dist.geometry.camera import project, transform_points
-from pico_dist.geometry.pose_encoding import compose_pose
+from pico_dist.geometry.pose_encoding import predicted_pose  # the one decoding: outputs + crop -> [R|t]
 from pico_dist.geometry.rotations import geodesic_angle
 from pico_dist.models.pico import LENGTH_UNIT_MM
 
@@ -37,12 +37,6 @@ def dice_loss(prob: Tensor, target: Tensor, smooth: float = 1.0) -> Tensor:
 
 def image_size(batch: Batch) -> int:
     return int(batch["image"].shape[-1])
-
-
-def predicted_pose(out: Output, batch: Batch) -> Tensor:
-    """Camera pose P_pred (B,3,4) [R|t] mm: the network's R, xy and z decoded with the batch's crops
-    (`pico_dist.geometry.pose_encoding.compose_pose`)."""
-    return compose_pose(out["R"], out["xy"], out["z"], batch["K_full"], batch["box"], batch["z_to_mm"], batch["R_crop"])
 
 
 def predicted_points_px(out: Output, batch: Batch, n_points: int | None = None) -> Tensor:

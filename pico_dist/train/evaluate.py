@@ -18,8 +18,8 @@ from tqdm.auto import tqdm
 from pico_dist.data.crop import BoxSource
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.geometry.rotations import project_to_so3
-from pico_dist.losses.terms import predicted_pose
 from pico_dist.metrics import PoseMetrics, pose_metrics
 from pico_dist.models import PICO
 from pico_dist.reports.plots import error_decomposition_plot

@@ -28,8 +28,8 @@ from tqdm.auto import tqdm
 from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.losses import LossConfig, compute_losses, per_sample_losses
-from pico_dist.losses.terms import predicted_pose
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
