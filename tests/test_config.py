@@ -265,6 +265,7 @@ def test_defaults_unchanged() -> None:
         *(f"data.augment.{k}" for k in ("brightness", "contrast", "saturation", "hue", "noise_std")),
         "data.augment.blur_probability",
         *(f"data.pseudo_depth.{k}" for k in ("n_points", "fill_iterations", "support_kernel_px", "seed")),
+        *(f"data.frame_cache.{k}" for k in ("enabled", "context")),
         "tracking.parent_run_id",
         "tracking.tags",
     }

@@ -1,9 +1,11 @@
 """Augmentations that keep the targets consistent with the image.
 
-- Photometric (colour jitter via torchvision, sensor noise, blur): the pose is unchanged.
+- Photometric (colour jitter via torchvision, sensor noise, blur): the pose is unchanged. Training applies it to
+  batches on the training device (`pico_dist.data.photometric`); `photometric` here is the per-crop reference.
 - Crop-box jitter (shift and scale of the box): targets are recomputed from the jittered box, so exact.
 - Roll about the optical axis: the image is warped by the homography ``K Rz K⁻¹`` of a pure camera
-  rotation, the pose becomes ``Rz [R|t]``, depth values are unchanged (Rz keeps z). Exact for any K.
+  rotation, the pose becomes ``Rz [R|t]``, depth values are unchanged (Rz keeps z). Exact for any K. The Dataset
+  composes it with the crop's map and warps the crop only.
 No flips: a mirrored image is not a rigid motion of the tool.
 """
 
@@ -41,16 +43,23 @@ class AugmentConfig:
 def roll_about_optical_axis(
     rgb: np.ndarray, mask: np.ndarray, depth_mm: np.ndarray | None, pose: np.ndarray, K: np.ndarray, angle_rad: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
-    """Rotate the camera about its z axis: returns the warped rgb, mask, depth and the pose Rz [R|t] (3,4)."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    H = K @ Rz @ np.linalg.inv(K)
+    """Rotate the camera about its z axis: returns the warped rgb, mask, depth and the pose Rz [R|t] (3,4).
+
+    Warps whole frames; the Dataset warps only the crop (`roll_homography` composed with the crop's map)."""
+    Rz, H = roll_homography(K, angle_rad)
     size = (rgb.shape[1], rgb.shape[0])
     warp = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     rgb2 = cv2.warpPerspective(rgb, H, size, flags=cv2.INTER_LINEAR, **warp)
     mask2 = cv2.warpPerspective(mask.astype(np.uint8), H, size, flags=cv2.INTER_NEAREST, **warp) > 0
     depth2 = None if depth_mm is None else cv2.warpPerspective(depth_mm, H, size, flags=cv2.INTER_NEAREST, **warp)
     return rgb2, mask2, depth2, Rz @ pose
+
+
+def roll_homography(K: np.ndarray, angle_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Roll about the optical axis: (Rz (3,3) the camera rotation, H = K Rz K⁻¹ (3,3) the map of frame pixels)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return Rz, K @ Rz @ np.linalg.inv(K)
 
 
 def jitter_box(box: np.ndarray, rng: np.random.Generator, shift: float, scale: float) -> np.ndarray:

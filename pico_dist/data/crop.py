@@ -41,13 +41,24 @@ class EmptyMaskError(ValueError):
     """The mask has no foreground pixel, so no box can be derived from it."""
 
 
-def mask_box(mask: np.ndarray, margin_px: float = 30.0, square: bool = False) -> np.ndarray:
-    """Box of the mask's foreground (H,W) bool plus ``margin_px`` each side; optionally squared about its centre."""
+def mask_bbox(mask: np.ndarray) -> np.ndarray:
+    """Tight box (4,) float64 pixel edges of the foreground of mask (H,W): ``x0 <= x < x1`` holds every pixel."""
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         raise EmptyMaskError("mask is empty: cannot derive a crop box")
-    box = np.array([xs.min() - margin_px, ys.min() - margin_px, xs.max() + 1 + margin_px, ys.max() + 1 + margin_px])
-    return square_box(box) if square else box.astype(np.float64)
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float64)
+
+
+def box_with_margin(tight: np.ndarray, margin_px: float = 30.0, square: bool = False) -> np.ndarray:
+    """A tight box (4,) plus ``margin_px`` each side, squared about its centre when ``square`` (float64)."""
+    x0, y0, x1, y1 = tight
+    box = np.array([x0 - margin_px, y0 - margin_px, x1 + margin_px, y1 + margin_px], dtype=np.float64)
+    return square_box(box) if square else box
+
+
+def mask_box(mask: np.ndarray, margin_px: float = 30.0, square: bool = False) -> np.ndarray:
+    """Box of the mask's foreground (H,W) bool plus ``margin_px`` each side; optionally squared about its centre."""
+    return box_with_margin(mask_bbox(mask), margin_px, square)
 
 
 def square_box(box: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 import warnings
 from collections import defaultdict
@@ -26,6 +27,7 @@ from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
 from pico_dist.data.dataset import PICODataset, train_val_split
+from pico_dist.data.photometric import photometric_batch, photometric_generator
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
@@ -82,8 +84,15 @@ def build_accelerator(cfg: JobConfig, loss_cfg: LossConfig) -> Accelerator:
     seg_used = bool(active & {"seg", "projection", "projection_soft"})
     uses_all_heads = seg_used and "depth" in active
     ddp = DistributedDataParallelKwargs(find_unused_parameters=not uses_all_heads)
+    # `accelerate launch --use_deepspeed` on a CPU: DeepSpeed's CPU accelerator, and no cpu=True (which would
+    # silently replace DeepSpeed by MULTI_CPU); one process only (DESIGN §6).
+    deepspeed = os.environ.get("ACCELERATE_USE_DEEPSPEED", "false").lower() == "true"
+    if deepspeed and not cuda:
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            raise ValueError("DeepSpeed on a CPU runs one process only (--num_processes 1); use DDP for more ranks")
+        os.environ.setdefault("DS_ACCELERATOR", "cpu")
     return Accelerator(
-        cpu=not cuda,
+        cpu=not cuda and not deepspeed,
         mixed_precision=mp,
         gradient_accumulation_steps=cfg.train.grad_accum_steps,
         kwargs_handlers=[ddp],
@@ -171,11 +180,15 @@ def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobCon
     steps = len(loader) if cfg.train.max_steps_per_epoch is None else min(len(loader), cfg.train.max_steps_per_epoch)
     bar = tqdm(total=steps, desc=f"epoch {epoch}", disable=not accelerator.is_local_main_process, leave=False)
     wait_s, start = 0.0, time.perf_counter()
+    aug = cfg.data.augment  # photometric augmentation runs on the batch, on the training device
+    photo = photometric_generator(cfg.train.seed, epoch, accelerator.process_index, accelerator.device)
     it = iter(loader)
     for _ in range(steps):
         t0 = time.perf_counter()
         batch = next(it)
         wait_s += time.perf_counter() - t0
+        if aug.photometric:
+            batch = {**batch, "image": photometric_batch(batch["image"], aug, photo)}
         total, terms = training_step(
             model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm, cfg.train.channels_last
         )
