@@ -27,3 +27,4 @@ eval:
 tracking:
   enabled: false
   experiment: pico-smoke
+  pose_images_every: 0  # no validation pose grids (tests turn them on)

@@ -75,6 +75,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     report = evaluate_checkpoint(args.checkpoint, args.data, args.tool, args.splits, out, device=device)
     print(report.markdown)
     print(f"\nwrote predictions, tables and the error-decomposition plot to {out}")
+    if report.mlflow_run_id:  # where the checkpoint's training run is, to compare it with others
+        from pico_dist.train.tracking import resolve_tracking_uri, run_browse_lines
+
+        for line in run_browse_lines(resolve_tracking_uri(report.tracking_uri), report.mlflow_run_id, "training run"):
+            print(line)
     return 0
 
 

@@ -64,7 +64,7 @@ def _run(args: argparse.Namespace) -> int:
     failed = [r for r in result.rows if r.error]
     print(
         f"sweep {opts.name}: {len(result.rows)} trials ({len(failed)} failed) in {result.wall_s:.0f} s; "
-        f"report {result.sweep_dir / 'ablation.md'}; MLflow parent run {result.parent_run_id} ({result.browse})"
+        f"report {result.sweep_dir / 'ablation.md'}; MLflow parent run {result.parent_run_id}\n{result.browse}"
     )
     return 0
 

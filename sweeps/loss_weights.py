@@ -64,7 +64,7 @@ def _run(args: argparse.Namespace) -> int:
         spec_extra={"objective": objective},
         on_done=write_best,
     )
-    print(f"sweep {opts.name}: {len(result.rows)} trials in {result.wall_s:.0f} s; {result.sweep_dir}; {result.browse}")
+    print(f"sweep {opts.name}: {len(result.rows)} trials in {result.wall_s:.0f} s; {result.sweep_dir}\n{result.browse}")
     return 0
 
 

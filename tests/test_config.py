@@ -268,6 +268,8 @@ def test_defaults_unchanged() -> None:
         *(f"data.frame_cache.{k}" for k in ("enabled", "context")),
         "tracking.parent_run_id",
         "tracking.tags",
+        *(f"tracking.{k}" for k in ("system_metrics", "system_metrics_interval_s")),
+        *(f"tracking.{k}" for k in ("pose_images_every", "pose_images_count")),
     }
 
 

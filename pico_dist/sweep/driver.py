@@ -27,7 +27,14 @@ from pathlib import Path
 from typing import Any
 
 from pico_dist.sweep.trial import TrialSpec, run_trial
-from pico_dist.train.tracking import MlflowServer, check_tracking_uri, resolve_tracking_uri
+from pico_dist.train.run_names import sweep_run_name
+from pico_dist.train.tracking import (
+    MlflowServer,
+    browse_lines,
+    check_tracking_uri,
+    ensure_experiment,
+    resolve_tracking_uri,
+)
 
 
 @dataclass
@@ -74,8 +81,9 @@ class TrialRow:
 
 @dataclass
 class SweepResult:
-    """The sweep's folder, MLflow parent run and URI (``browse``: how to open the runs afterwards), one row per
-    trial, wall time and the Tune ResultGrid."""
+    """The sweep's folder, MLflow parent run and URI (``browse``: how to open the runs afterwards, one per line: the
+    parent run's URL and the runs table of the sweep, or the ``mlflow ui`` command first), one row per trial, wall
+    time and the Tune ResultGrid."""
 
     sweep_dir: Path
     parent_run_id: str | None
@@ -114,8 +122,7 @@ def start_parent_run(uri: str, experiment: str, name: str, run_id: str | None, t
     if run_id is not None:
         client.update_run(run_id, status="RUNNING")
         return run_id
-    exp = client.get_experiment_by_name(experiment)
-    exp_id = exp.experiment_id if exp is not None else client.create_experiment(experiment)
+    exp_id = ensure_experiment(uri, experiment)
     run = client.create_run(exp_id, run_name=name, tags={"sweep": "true", **tags})
     return run.info.run_id
 
@@ -130,7 +137,7 @@ def init_ray(address: str | None, num_cpus: int | None) -> None:
     address = address or os.environ.get("RAY_ADDRESS") or None
     if ray.is_initialized():
         return
-    kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
+    kw: dict[str, Any] = {"include_dashboard": True, "log_to_driver": True}
     if address is None:
         ray.init(num_cpus=num_cpus, **kw)
     else:
@@ -225,8 +232,10 @@ def run_sweep(
     state_file = sweep_dir / "sweep.json"
     previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
     sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
-    with tracking_server(opts.tracking_uri) as (uri, browse):
-        parent = start_parent_run(uri, opts.experiment, opts.name, previous.get("parent_run_id"), opts.tags)
+    with tracking_server(opts.tracking_uri) as (uri, _):
+        parent_name, tags = sweep_run_name(opts.name, param_space), {**opts.tags, "sweep_id": sweep_id}
+        parent = start_parent_run(uri, opts.experiment, parent_name, previous.get("parent_run_id"), tags)
+        browse = "\n".join(sweep_browse_lines(resolve_tracking_uri(opts.tracking_uri), uri, parent, sweep_id))
         state = {"sweep_id": sweep_id, "parent_run_id": parent, "tracking_uri": uri, "options": asdict(opts)}
         state_file.write_text(json.dumps(state, indent=1, default=str))
         spec = TrialSpec(
@@ -259,6 +268,16 @@ def run_sweep(
             _end_parent(uri, parent, status)
     result.wall_s = time.perf_counter() - start
     return result
+
+
+def sweep_browse_lines(store: str, uri: str, parent_run_id: str, sweep_id: str) -> list[str]:
+    """How to open the sweep (`browse_lines`): its parent run and the runs table filtered to its runs, on the
+    server ``uri`` — or, when the sweep served a local ``store`` itself, through ``mlflow ui`` on that store."""
+    from mlflow import MlflowClient
+
+    experiment_id = MlflowClient(uri).get_run(parent_run_id).info.experiment_id
+    served = None if store == uri else str(Path(store.removeprefix("sqlite:///")).parent / "mlartifacts")
+    return browse_lines(store, experiment_id, parent_run_id, "sweep", f'tags.sweep_id = "{sweep_id}"', served)
 
 
 def close_unfinished_children(uri: str, parent_run_id: str) -> list[str]:

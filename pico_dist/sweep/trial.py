@@ -28,6 +28,9 @@ from typing import Any
 
 from pico_dist.sweep.space import objective_value, overrides_of, trial_label
 
+#: The keys of an ablation-grid trial, whose run is named by the default `pico_dist.train.run_names.run_name`.
+ABLATION_KEYS = frozenset({"loss.preset", "data.tool", "train.seed"})
+
 
 @dataclass(frozen=True)
 class TrialSpec:
@@ -61,11 +64,12 @@ def trial_overrides(spec: TrialSpec, params: dict[str, Any], out_dir: Path, tria
             "tracking.enabled=true",
             f"tracking.tracking_uri={spec.tracking_uri}",
             f"tracking.experiment={spec.experiment}",
-            f"tracking.run_name={trial_label(params)}",
             f"tracking.tags.sweep_id={spec.sweep_id}",
             f"tracking.tags.trial_id={trial_id}",
             f"tracking.log_checkpoint={str(spec.log_checkpoints).lower()}",
         ]
+        if not ABLATION_KEYS <= set(params):  # a grid trial keeps the default <preset>-<tool>-<encoder>-s<seed>
+            tracking.append(f"tracking.run_name={trial_label(params)}")
         if spec.parent_run_id:
             tracking.append(f"tracking.parent_run_id={spec.parent_run_id}")
         tracking += [f"tracking.tags.{k}={v}" for k, v in spec.extra_tags.items()]

@@ -84,10 +84,15 @@ class TrackingSection:
     enabled: bool = True
     tracking_uri: str | None = None  # default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db
     experiment: str = "pico"
-    run_name: str | None = None
+    run_name: str | None = None  # default: <preset>-<tool>-<encoder>-s<seed>, e.g. full-LND-resnet18-s0
     log_checkpoint: bool = True
     parent_run_id: str | None = None  # nest this run under a parent run (a sweep's trials)
     tags: dict[str, str] = field(default_factory=dict)  # extra tags of the run (a sweep's id and trial)
+    # MLflow's system metrics (CPU, memory, GPU utilisation and memory): null = on when training on a GPU
+    system_metrics: bool | None = None
+    system_metrics_interval_s: float | None = None  # sampling interval; null: MLflow's (10 s)
+    pose_images_every: int = 5  # every N epochs, a grid of validation crops with predicted/true axes; 0: never
+    pose_images_count: int = 8  # crops in that grid
 
 
 @dataclass
@@ -121,6 +126,13 @@ def _validate(cfg: JobConfig) -> None:
         )
     if cfg.train.lr < 0:
         raise ConfigError(f"train.lr: must be >= 0, got {cfg.train.lr}")
+    t = cfg.tracking
+    if t.pose_images_every < 0:
+        raise ConfigError(f"tracking.pose_images_every: must be >= 0 (0: never), got {t.pose_images_every}")
+    if t.pose_images_count <= 0:
+        raise ConfigError(f"tracking.pose_images_count: must be > 0, got {t.pose_images_count}")
+    if t.system_metrics_interval_s is not None and t.system_metrics_interval_s <= 0:
+        raise ConfigError(f"tracking.system_metrics_interval_s: must be > 0, got {t.system_metrics_interval_s}")
 
 
 def _config_error(e: OmegaConfBaseException, where: str) -> ConfigError:

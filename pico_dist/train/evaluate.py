@@ -96,6 +96,9 @@ class EvalReport:
     plot: Path | None = None
     analysis_md: Path | None = None
     markdown: str = ""
+    # The MLflow run that trained the checkpoint, and its configured tracking URI (None: the default one)
+    mlflow_run_id: str | None = None
+    tracking_uri: str | None = None
 
     def flat_metrics(self) -> dict[str, float]:
         out = {}
@@ -202,5 +205,8 @@ def evaluate_checkpoint(
     device: str | torch.device = "cpu",
     **kw,
 ) -> EvalReport:
-    model, cfg, _ = load_trained_model(checkpoint)
-    return evaluate_model(model, cfg, data_root, tool, splits, out_dir, device=device, **kw)
+    model, cfg, ckpt = load_trained_model(checkpoint)
+    report = evaluate_model(model, cfg, data_root, tool, splits, out_dir, device=device, **kw)
+    if cfg.tracking.enabled:
+        report.mlflow_run_id, report.tracking_uri = ckpt.get("mlflow_run_id"), cfg.tracking.tracking_uri
+    return report

@@ -27,6 +27,7 @@ from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
 from pico_dist.data.dataset import PICODataset, train_val_split
+from pico_dist.data.digest import split_digest
 from pico_dist.data.photometric import photometric_batch, photometric_generator
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -37,7 +38,15 @@ from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
-from pico_dist.train.tracking import Tracker, check_tracking_uri, resolve_tracking_uri, system_facts
+from pico_dist.train.run_names import default_run_name
+from pico_dist.train.tracking import (
+    Tracker,
+    check_tracking_uri,
+    resolve_system_metrics,
+    resolve_tracking_uri,
+    system_facts,
+)
+from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
 
 
 @dataclass
@@ -352,6 +361,8 @@ def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> No
         improved = run.stopper.step(logs[cfg.train.monitor], epoch)
         run.history.append({**logs, "epoch": epoch})
         _save_epoch(run, cfg, epoch, logs, improved)
+        if accelerator.is_main_process and pose_images_due(cfg.tracking.pose_images_every, epoch, cfg.train.epochs):
+            _log_pose_images(cfg, run, epoch)
         stop = torch.tensor(float(run.stopper.should_stop), device=accelerator.device)
         stopping = accelerator.reduce(stop, reduction="max").item() > 0  # all ranks agree
         if on_epoch_end is not None:
@@ -390,13 +401,16 @@ def _setup(cfg: JobConfig) -> _Run:
         Tracker(False), out_dir, out_dir / "checkpoints",
     )  # fmt: skip
     run_id = _resume(cfg, run)
+    tracking = accelerator.is_main_process and cfg.tracking.enabled
     run.tracker = Tracker(  # a resumed run continues its MLflow run
-        accelerator.is_main_process and cfg.tracking.enabled,
+        tracking,
         uri,
         cfg.tracking.experiment,
-        cfg.tracking.run_name,
+        default_run_name(cfg),
         run_id,
         cfg.tracking.parent_run_id,
+        resolve_system_metrics(cfg.tracking.system_metrics, accelerator.device.type == "cuda") if tracking else None,
+        cfg.tracking.system_metrics_interval_s,
     )
     if accelerator.is_main_process:
         _start_tracking(cfg, run, resumed=run_id is not None)
@@ -439,8 +453,22 @@ def _start_tracking(cfg: JobConfig, run: _Run, resumed: bool) -> None:
     else:
         run.tracker.log_params(flatten(cfg.to_dict()))
     tags = {"preset": cfg.loss.preset, "tool": cfg.data.tool, "encoder": cfg.model.encoder, "seed": cfg.train.seed}
+    if run.tracker.enabled:  # the TRAIN split as the run's training input; its digest tells the data apart
+        d = cfg.data
+        n = len(run.split) if d.max_frames is None else min(d.max_frames, len(run.split))
+        tags["data_digest"] = split_digest(run.split, n)
+        input_tags = {"frames": n, "val_fraction": d.val_fraction, "split_seed": d.split_seed}
+        run.tracker.log_dataset(f"{d.tool}/{d.train_split}", tags["data_digest"], d.root, "training", input_tags)
     run.tracker.set_tags({**tags, **facts, **cfg.tracking.tags})
     run.tracker.log_artifact(run.out_dir / "config.yaml")
+
+
+def _log_pose_images(cfg: JobConfig, run: _Run, epoch: int) -> None:
+    """Main process: the first validation crops with the predicted and true axes, as the run's image at ``epoch``."""
+    if run.tracker.enabled:
+        model, count = run.accelerator.unwrap_model(run.model), cfg.tracking.pose_images_count
+        grid = validation_pose_grid(model, run.val_loader.dataset, count, run.accelerator.device)
+        run.tracker.log_image(grid, POSE_IMAGES_KEY, epoch)
 
 
 def _save_epoch(run: _Run, cfg: JobConfig, epoch: int, logs: dict[str, float], improved: bool) -> None:
@@ -516,6 +544,10 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
             if report.markdown:
                 print(report.markdown)
             tracker.log_metrics(report.flat_metrics(), step=result.epochs_run)
+            for s in report.splits:  # each evaluated split as an evaluation input
+                test = SurgRIPESplit(cfg.data.root, cfg.data.tool, s.split)
+                name = f"{cfg.data.tool}/{s.split}"
+                tracker.log_dataset(name, split_digest(test), cfg.data.root, "evaluation", {"frames": len(test)})
             for path in report.files():
                 tracker.log_artifact(path, "results")
         if best.is_file():  # the checkpoint's location always; the file itself when asked (sweeps keep it local)
@@ -531,8 +563,7 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
         )
         tracker.log_artifact(out_dir / "summary.json")
         tracker.log_artifact(out_dir / "history.json")
-        run_id, uri = tracker.run_id, tracker.uri
+        links = tracker.browse_lines()
         tracker.end(status)
-        if run_id is not None:
-            ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite:") else f"open {uri}"
-            print(f"MLflow run {run_id} (experiment {cfg.tracking.experiment}); to browse it: {ui}")
+        for line in links:
+            print(line)

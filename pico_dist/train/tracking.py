@@ -1,20 +1,38 @@
-"""MLflow tracking: where runs go, a reachability check before training, and what a run logs.
+"""MLflow tracking: where runs go, a reachability check before training, what a run logs, and links to it.
 
 Tracking URI: ``tracking.tracking_uri``, else ``$MLFLOW_TRACKING_URI``, else an absolute
 ``sqlite:///<cwd>/mlflow.db`` (absolute, because Ray Tune changes directory per trial; MLflow 3.x has no
 ``file:`` store). Only the main process logs.
+
+The MLflow UI (3.x) opens an experiment on its GenAI overview unless told otherwise: experiments made here carry
+the tag ``mlflow.experimentKind=custom_model_development`` ("Machine learning"), and every printed link asks for
+``workflowType=machine_learning`` (the 3.18 UI follows the URL's ``workflowType``, else the browser's last choice,
+GenAI by default) and points at the runs table or the run itself.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import platform
+import shlex
 import subprocess
 import time
+import warnings
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote, urlencode
 
+import numpy as np
 import requests
+
+#: The experiment tag that MLflow 3's UI reads as the experiment's kind, and the kind of a training experiment.
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+ML_EXPERIMENT_KIND = "custom_model_development"
+#: The UI query that shows an experiment as a machine-learning one (runs, metrics, charts) instead of GenAI.
+ML_WORKFLOW_QUERY = {"workflowType": "machine_learning"}
+#: Where ``mlflow ui`` serves by default.
+MLFLOW_UI_URL = "http://127.0.0.1:5000"
 
 
 class TrackingUnavailable(RuntimeError):
@@ -53,6 +71,102 @@ def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
         )
 
 
+def is_server(uri: str | None) -> bool:
+    return bool(uri) and uri.startswith(("http://", "https://"))
+
+
+def ensure_experiment(uri: str, name: str) -> str:
+    """The id of experiment ``name`` at ``uri``, created when absent, tagged `ML_EXPERIMENT_KIND` (so that the UI
+    opens on its runs table) unless it already has a kind."""
+    from mlflow import MlflowClient
+    from mlflow.exceptions import MlflowException
+
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(name)
+    if exp is None:
+        try:
+            return client.create_experiment(name, tags={EXPERIMENT_KIND_TAG: ML_EXPERIMENT_KIND})
+        except MlflowException:  # created meanwhile by another process (a sweep's trials start together)
+            exp = client.get_experiment_by_name(name)
+            if exp is None:
+                raise
+    if EXPERIMENT_KIND_TAG not in exp.tags:
+        client.set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND)
+    return exp.experiment_id
+
+
+def run_url(base: str, experiment_id: str, run_id: str) -> str:
+    """The run's page in the MLflow UI served at ``base`` (``http://host:port``)."""
+    return f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs/{run_id}?{urlencode(ML_WORKFLOW_QUERY)}"
+
+
+def runs_table_url(base: str, experiment_id: str, search_filter: str | None = None) -> str:
+    """The experiment's runs table in the MLflow UI at ``base``, filtered by ``search_filter`` (MLflow's search
+    syntax, e.g. ``tags.sweep_id = "ablation-1a2b3c4d"``) when given."""
+    query = {**ML_WORKFLOW_QUERY, **({"searchFilter": search_filter} if search_filter else {})}
+    return f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs?{urlencode(query, quote_via=quote)}"
+
+
+def browse_lines(
+    uri: str,
+    experiment_id: str,
+    run_id: str,
+    what: str = "run",
+    search_filter: str | None = None,
+    artifacts_destination: str | None = None,
+) -> list[str]:
+    """How to open a run: for a server, the URL of the run and of the experiment's runs table (filtered by
+    ``search_filter``); for a local store, first the ``mlflow ui`` command (with ``--artifacts-destination`` when
+    the runs' artifacts were served from there, as a sweep's are), then the URLs it will serve (`MLFLOW_UI_URL`)."""
+    base = uri if is_server(uri) else MLFLOW_UI_URL
+    lines = []
+    if not is_server(uri):
+        cmd = ["mlflow", "ui", "--backend-store-uri", uri]
+        cmd += ["--artifacts-destination", artifacts_destination] if artifacts_destination else []
+        lines.append(f"browse with: {shlex.join(cmd)}  (then open)")
+    return lines + [
+        f"MLflow {what}: {run_url(base, experiment_id, run_id)}",
+        f"runs table: {runs_table_url(base, experiment_id, search_filter)}",
+    ]
+
+
+def run_browse_lines(uri: str, run_id: str, what: str = "run") -> list[str]:
+    """`browse_lines` of an existing run (its experiment looked up at ``uri``); empty when it cannot be reached."""
+    from mlflow import MlflowClient
+
+    if uri.startswith("sqlite:///") and not Path(uri.removeprefix("sqlite:///")).is_file():
+        return []  # do not create an empty store just to look
+    try:
+        check_tracking_uri(uri)
+        experiment_id = MlflowClient(uri).get_run(run_id).info.experiment_id
+    except Exception:  # noqa: BLE001 - a link is a courtesy: an unreachable store or unknown run prints none
+        return []
+    return browse_lines(uri, experiment_id, run_id, what)
+
+
+def system_metrics_choice(
+    setting: bool | None, cuda: bool, have_psutil: bool, have_pynvml: bool
+) -> tuple[bool | None, str | None]:
+    """(``log_system_metrics`` for ``mlflow.start_run``, a warning or None). ``setting`` None (auto): on when
+    training on a GPU, else left to MLflow (``$MLFLOW_ENABLE_SYSTEM_METRICS_LOGGING``, off by default). MLflow
+    needs psutil (CPU, memory, disk, network) and nvidia-ml-py for the GPU's utilisation and memory."""
+    wanted = setting if setting is not None else (True if cuda else None)
+    if wanted and not have_psutil:
+        return False, "tracking.system_metrics: psutil is not installed, so no system metrics (pip install psutil)"
+    if wanted and cuda and not have_pynvml:
+        return wanted, "tracking.system_metrics: nvidia-ml-py is not installed, so no GPU metrics"
+    return wanted, None
+
+
+def resolve_system_metrics(setting: bool | None, cuda: bool) -> bool | None:
+    """`system_metrics_choice` with what this environment has installed; warns when something is missing."""
+    have = {m: importlib.util.find_spec(m) is not None for m in ("psutil", "pynvml")}
+    choice, warning = system_metrics_choice(setting, cuda, have["psutil"], have["pynvml"])
+    if warning:
+        warnings.warn(warning, stacklevel=2)
+    return choice
+
+
 def git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=False)
@@ -81,9 +195,11 @@ def system_facts(world_size: int, device: str, mixed_precision: str, distributed
 
 
 class Tracker:
-    """A thin MLflow run: params, per-step metrics, tags, artifacts. ``enabled=False`` makes every call a no-op.
-    ``run_id`` continues an existing run (a resumed training); ``parent_run_id`` nests a new run under a parent
-    (a sweep's trial under the sweep's run)."""
+    """A thin MLflow run: params, per-step metrics, tags, dataset inputs, images, artifacts. ``enabled=False`` makes
+    every call a no-op. ``run_id`` continues an existing run (a resumed training); ``parent_run_id`` nests a new run
+    under a parent (a sweep's trial under the sweep's run). ``system_metrics`` is ``log_system_metrics`` of
+    ``mlflow.start_run`` (`resolve_system_metrics`), sampled every ``system_metrics_interval_s`` (None: MLflow's
+    10 s or ``$MLFLOW_SYSTEM_METRICS_SAMPLING_INTERVAL``)."""
 
     def __init__(
         self,
@@ -93,9 +209,12 @@ class Tracker:
         run_name: str | None = None,
         run_id: str | None = None,
         parent_run_id: str | None = None,
+        system_metrics: bool | None = None,
+        system_metrics_interval_s: float | None = None,
     ):
         self.enabled = enabled
         self.run_id: str | None = None
+        self.experiment_id: str | None = None
         self.uri = resolve_tracking_uri(uri) if enabled else None
         if not enabled:
             return
@@ -104,11 +223,14 @@ class Tracker:
 
         self._mlflow = mlflow
         mlflow.set_tracking_uri(self.uri)
-        mlflow.set_experiment(experiment)
+        mlflow.set_experiment(experiment_id=ensure_experiment(self.uri, experiment))
+        if system_metrics and system_metrics_interval_s is not None:
+            mlflow.set_system_metrics_sampling_interval(system_metrics_interval_s)
         if run_id is not None:  # continue a resumed run
-            self.run_id = mlflow.start_run(run_id=run_id).info.run_id
+            active = mlflow.start_run(run_id=run_id, log_system_metrics=system_metrics)
         else:
-            self.run_id = mlflow.start_run(run_name=run_name, parent_run_id=parent_run_id).info.run_id
+            active = mlflow.start_run(run_name=run_name, parent_run_id=parent_run_id, log_system_metrics=system_metrics)
+        self.run_id, self.experiment_id = active.info.run_id, active.info.experiment_id
 
     def log_params(self, params: dict[str, Any]) -> None:
         if self.enabled:
@@ -126,6 +248,34 @@ class Tracker:
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
         if self.enabled and Path(path).exists():
             self._mlflow.log_artifact(str(path), artifact_path=artifact_path)
+
+    def log_dataset(
+        self, name: str, digest: str, source: str | Path, context: str, tags: dict[str, Any] | None = None
+    ) -> None:
+        """A dataset input of the run (the UI's Dataset column): ``name`` (``LND/TRAIN``), ``digest`` (e.g.
+        `pico_dist.data.digest.split_digest`), ``source`` (a local path), ``context`` (``training`` /
+        ``evaluation``) and extra input tags."""
+        if not self.enabled:
+            return
+        from mlflow.data.dataset_source_registry import resolve_dataset_source
+        from mlflow.data.meta_dataset import MetaDataset
+
+        with warnings.catch_warnings():  # a local path matches two equivalent registered sources
+            warnings.simplefilter("ignore", UserWarning)
+            src = resolve_dataset_source(str(Path(source).resolve()))
+        dataset = MetaDataset(src, name=name, digest=digest)
+        self._mlflow.log_input(dataset, context=context, tags={k: str(v) for k, v in (tags or {}).items()})
+
+    def log_image(self, image: np.ndarray, key: str, step: int) -> None:
+        """An image (H,W,3) uint8 RGB under ``key`` at ``step`` (the run's Images tab, with a step slider)."""
+        if self.enabled:
+            self._mlflow.log_image(image, key=key, step=step)
+
+    def browse_lines(self, what: str = "run") -> list[str]:
+        """`browse_lines` of this run (call before `end`); empty when tracking is off."""
+        if not self.enabled or self.run_id is None:
+            return []
+        return browse_lines(self.uri, self.experiment_id, self.run_id, what)
 
     def fail(self, error: BaseException) -> None:
         """End the run as FAILED with an ``error`` tag saying what went wrong (one line)."""
