@@ -72,7 +72,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     device = args.device or ("cuda" if __import__("torch").cuda.is_available() else "cpu")
     out = args.out or str(Path(args.checkpoint).resolve().parent.parent / "eval")
-    report = evaluate_checkpoint(args.checkpoint, args.data, args.tool, args.splits, out, device=device)
+    kw = {"box_source": _detector_box_source(args.checkpoint, args.detector)} if args.detector else {}
+    report = evaluate_checkpoint(args.checkpoint, args.data, args.tool, args.splits, out, device=device, **kw)
     print(report.markdown)
     print(f"\nwrote predictions, tables and the error-decomposition plot to {out}")
     if report.mlflow_run_id:  # where the checkpoint's training run is, to compare it with others
@@ -81,6 +82,128 @@ def _evaluate(args: argparse.Namespace) -> int:
         for line in run_browse_lines(resolve_tracking_uri(report.tracking_uri), report.mlflow_run_id, "training run"):
             print(line)
     return 0
+
+
+def _detector_box_source(checkpoint: str, detector: str):
+    """The detector's crop boxes with the checkpoint's margin and squaring (``eval.box_source=detector``)."""
+    from pico_dist.detect.detector import detector_box_source, load_detector
+    from pico_dist.train.checkpoint import load_checkpoint
+    from pico_dist.train.config import config_from_dict
+
+    data = config_from_dict(load_checkpoint(checkpoint)["config"]).data
+    return detector_box_source(load_detector(detector), data.margin_px, data.square)
+
+
+def _train_detector(args: argparse.Namespace) -> int:
+    from pico_dist.detect.detector import DetectorConfig
+    from pico_dist.detect.train import train_detector
+
+    config = DetectorConfig(
+        input_width=args.input_width, input_height=args.input_height, width=args.width, epochs=args.epochs,
+        batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+    )  # fmt: skip
+    report = train_detector(args.data, args.tool, args.out, config, tuple(args.splits))
+    print(report.table())
+    print(f"wrote {report.path} ({report.train_s:.0f} s of training on {report.train_frames} TRAIN frames)")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from pico_dist.export.pipeline import ExportOptions, export_checkpoint, export_run
+    from pico_dist.export.runs import best_run, named_run
+    from pico_dist.train.tracking import resolve_tracking_uri
+
+    opts = ExportOptions(
+        args.data, args.detector, args.int8, args.parity_frames, args.calibration_frames, args.int8_split,
+        args.model_name, args.alias,
+    )  # fmt: skip
+    if args.checkpoint:
+        out = args.out or Path(args.checkpoint).resolve().parent.parent / "export"
+        report = export_checkpoint(args.checkpoint, out, opts)
+    else:
+        uri = resolve_tracking_uri(args.tracking_uri)
+        chosen = named_run(uri, args.run_id) if args.run_id else best_run(uri, args.experiment, args.metric, args.mode)
+        report = export_run(uri, chosen, args.out, opts)
+    print("\n".join(report.summary_lines()))
+    if report.int8 is not None and report.int8.exceeded:
+        print(f"warning: INT8 accuracy change beyond the bound: {'; '.join(report.int8.exceeded)}", file=sys.stderr)
+    return 0
+
+
+def _infer(args: argparse.Namespace) -> int:
+    from pico_dist.infer.run import InferOptions, infer_images, infer_video
+    from pico_dist.infer.runtime import PoseRuntime
+
+    runtime = PoseRuntime(args.model, args.precision, args.threads)
+    if args.camera:
+        from pico_dist.data.surgripe import read_camera_config
+
+        runtime.K = read_camera_config(Path(args.camera))[0]
+    opts = InferOptions(args.batch_size, args.max_frames, not args.no_draw)
+    run = infer_images if args.images else infer_video
+    report = run(runtime, args.images or args.video, args.out, opts)
+    where = report.video or (f"{args.out}/vis" if opts.draw else None)
+    drawings = f", drawings in {where}" if where else ""
+    print(
+        f"{report.frames} frames with {Path(report.model_file).name} ({runtime.pose_session.get_providers()[0]}): "
+        f"{report.pipeline_fps:.1f} FPS (image in, pose out: reading, detector, crop, pose network), "
+        f"{report.overall_fps:.1f} FPS with writing; poses in {args.out}/pose{drawings}"
+    )
+    if report.skipped:
+        print(f"skipped {len(report.skipped)} unreadable: {', '.join(n for n, _ in report.skipped)}")
+    if report.undetected:
+        print(f"no detection (cropped whole) in {len(report.undetected)}: {', '.join(report.undetected[:20])}")
+    return 0
+
+
+def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
+    """train-detector, export and infer: the real-time path (README "The real-time path")."""
+    p = sub.add_parser("train-detector", parents=[common], help="train the crop detector on the TRAIN masks' boxes")
+    p.add_argument("--data", required=True, help="SurgRIPE-layout root")
+    p.add_argument("--tool", default="LND")
+    p.add_argument("--out", required=True, help="folder for detector.pt and detector.json")
+    p.add_argument("--epochs", type=positive_int, default=30)
+    p.add_argument("--batch-size", type=positive_int, default=8)
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--width", type=positive_int, default=16, help="channels of the first layer")
+    p.add_argument("--input-width", type=positive_int, default=256, help="frames resized to this (multiple of 16)")
+    p.add_argument("--input-height", type=positive_int, default=144)
+    p.add_argument("--splits", nargs="*", default=["TEST", "TEST_OCC"], help="splits to report the IoU on")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.set_defaults(func=_train_detector)
+
+    p = sub.add_parser("export", parents=[common], help="a run's best checkpoint -> ONNX (+INT8), checked, registered")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--run-id", help="the MLflow run to export")
+    which.add_argument("--experiment", help="export the best run of this MLflow experiment (sweep trials included)")
+    which.add_argument("--checkpoint", help="export a checkpoint file, without MLflow")
+    p.add_argument("--metric", default="val/loss", help="with --experiment: the metric that ranks the runs")
+    p.add_argument("--mode", choices=["min", "max"], default="min", help="with --experiment: lower or higher is better")
+    p.add_argument("--tracking-uri", default=None, help="MLflow (default $MLFLOW_TRACKING_URI, else ./mlflow.db)")
+    p.add_argument("--out", default=None, help="output folder (default <run>/export)")
+    p.add_argument("--data", default=None, help="data for parity, calibration and INT8 checks (default: the run's)")
+    p.add_argument("--detector", default=None, help="a detector.pt (pico-dist train-detector) to export beside")
+    p.add_argument("--int8", action="store_true", help="add a static-quantised INT8 graph, calibrated on TRAIN crops")
+    p.add_argument("--int8-split", default="TEST", help="where the INT8 accuracy change is measured")
+    p.add_argument("--parity-frames", type=positive_int, default=16, help="TEST frames of the parity check")
+    p.add_argument("--calibration-frames", type=positive_int, default=64, help="TRAIN frames for INT8 calibration")
+    p.add_argument("--model-name", default=None, help="registered model name (default pico-<tool>)")
+    p.add_argument("--alias", default="champion", help="alias set on the registered version")
+    p.set_defaults(func=_export)
+
+    p = sub.add_parser("infer", parents=[common], help="detector -> crop -> pose on images or a video (ONNX Runtime)")
+    p.add_argument("--model", required=True, help="a folder written by pico-dist export")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--images", help="a folder of images")
+    src.add_argument("--video", help="a video file")
+    p.add_argument("--out", required=True, help="output folder: pose/<i>.npy, vis/ or <video>_pose.mp4, summary.json")
+    p.add_argument("--precision", choices=["auto", "fp32", "int8"], default="auto", help="auto: INT8 when exported")
+    p.add_argument("--batch-size", type=positive_int, default=8)
+    p.add_argument("--threads", type=positive_int, default=None, help="onnxruntime threads (default: one per core)")
+    p.add_argument("--max-frames", type=positive_int, default=None, help="only the first N frames")
+    p.add_argument("--camera", default=None, help="a SurgRIPE config.yaml whose K replaces the model's camera")
+    p.add_argument("--no-draw", action="store_true", help="poses only, no drawings")
+    p.set_defaults(func=_infer)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--splits", nargs="+", default=["TEST", "TEST_OCC"])
     p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
     p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
+    p.add_argument("--detector", default=None, help="crop with this detector.pt's boxes (eval.box_source=detector)")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser(
@@ -130,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("root")
     p.set_defaults(func=_data_summary)
+    _add_realtime_parsers(sub, common)
     return parser
 
 

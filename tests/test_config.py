@@ -270,6 +270,7 @@ def test_defaults_unchanged() -> None:
         "tracking.tags",
         *(f"tracking.{k}" for k in ("system_metrics", "system_metrics_interval_s")),
         *(f"tracking.{k}" for k in ("pose_images_every", "pose_images_count")),
+        "eval.detector",
     }
 
 

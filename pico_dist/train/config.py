@@ -74,7 +74,9 @@ class TrainSection:
 class EvalSection:
     at_end: bool = True
     splits: list[str] = field(default_factory=lambda: ["TEST", "TEST_OCC"])
-    box_source: Literal["mask"] = "mask"  # the ground-truth mask box + margin; a detector plugs in later
+    # mask: the ground-truth mask box + margin; detector: the box of eval.detector (`pico-dist train-detector`) + margin
+    box_source: Literal["mask", "detector"] = "mask"
+    detector: str | None = None  # a detector.pt (or its folder), for box_source=detector
     batch_size: int = 16
     checkpoint: Literal["best", "last"] = "best"
 

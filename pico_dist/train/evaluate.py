@@ -30,10 +30,17 @@ from pico_dist.train.config import JobConfig, config_from_dict
 
 
 def box_source_from_config(cfg: JobConfig) -> BoxSource:
-    """The crop box source named by ``eval.box_source`` (``mask``: ground-truth mask bbox + margin)."""
+    """The crop box source named by ``eval.box_source``: ``mask``, the ground-truth mask bbox + margin; ``detector``,
+    the most confident box of the detector ``eval.detector`` + the same margin (squared as the crops are)."""
     if cfg.eval.box_source == "mask":
         return cfg.data.mask_box_source()
-    raise ValueError(f"eval.box_source={cfg.eval.box_source!r} is not available (known: mask)")
+    if cfg.eval.box_source == "detector":
+        from pico_dist.detect.detector import detector_box_source, load_detector
+
+        if not cfg.eval.detector:
+            raise ValueError("eval.box_source=detector needs eval.detector=<detector.pt> (pico-dist train-detector)")
+        return detector_box_source(load_detector(cfg.eval.detector), cfg.data.margin_px, cfg.data.square)
+    raise ValueError(f"eval.box_source={cfg.eval.box_source!r} is not available (known: mask, detector)")
 
 
 def load_trained_model(checkpoint: str | Path) -> tuple[PICO, JobConfig, dict[str, Any]]:

@@ -1,0 +1,88 @@
+"""Frames for `pico-dist infer`: the images of a folder (natural sort, as SurgRIPE pairs them) or a video's frames.
+
+A frame that cannot be read is a `Frame` with ``error`` set (the caller reports it by name and goes on), never an
+exception; a missing folder, a folder without images or a video that cannot be opened is one clear error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from natsort import natsorted
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """``name`` (the image's stem, or the video frame's index), ``rgb`` (H,W,3) uint8 or None with ``error``."""
+
+    name: str
+    rgb: np.ndarray | None
+    error: str | None = None
+
+
+def image_files(folder: str | Path) -> list[Path]:
+    """The image files of ``folder`` (by suffix), naturally sorted (``2.png`` before ``10.png``)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: image folder does not exist")
+    files = natsorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: p.name)
+    if not files:
+        raise FileNotFoundError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in the folder")
+    return files
+
+
+def read_frame(path: Path) -> Frame:
+    """One image file -> a Frame (RGB), or a Frame with the reason it cannot be read."""
+    try:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    except cv2.error as e:  # pragma: no cover - OpenCV returns None for most bad files
+        bgr, why = None, str(e).splitlines()[0]
+    else:
+        why = "cannot be decoded as an image"
+    if bgr is None:
+        return Frame(path.stem, None, f"{path}: {why}")
+    return Frame(path.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+
+
+def image_frames(files: list[Path], prefetch: int = 8, workers: int = 2) -> Iterator[Frame]:
+    """Frames of ``files`` in order, decoded by ``workers`` threads up to ``prefetch`` frames ahead of the consumer
+    (PNG decoding releases the GIL, so it overlaps the networks)."""
+    with ThreadPoolExecutor(workers) as pool:
+        pending = [pool.submit(read_frame, f) for f in files[:prefetch]]
+        for i in range(len(files)):
+            frame = pending[i].result()
+            if i + prefetch < len(files):
+                pending.append(pool.submit(read_frame, files[i + prefetch]))
+            pending[i] = None  # type: ignore[call-overload]  # release the frame once consumed
+            yield frame
+
+
+def open_video(path: str | Path) -> tuple[cv2.VideoCapture, float, int]:
+    """(capture, frames per second (25 when unknown), frame count (0 when unknown)) of a video file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: video file does not exist")
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise ValueError(f"{path}: cannot be opened as a video")
+    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+    return cap, float(fps), int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+
+
+def video_frames(cap: cv2.VideoCapture) -> Iterator[Frame]:
+    """The frames of an open video, named by index (0, 1, ...)."""
+    i = 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        yield Frame(str(i), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        i += 1
+    cap.release()
