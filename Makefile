@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.14.1 torchvision==0.29.1
-	$(BIN)/pip install --quiet -e ".[synth,dev]"
+	$(BIN)/pip install --quiet -e ".[synth,deepspeed,dev]"
 	touch $(STAMP)
 
 # The main job on built-in synthetic data: data set -> checks -> training -> evaluation -> MLflow.
