@@ -1,5 +1,5 @@
-"""DeepSpeed ZeRO-2 plumbing on the CPU: the accelerate config file and its DeepSpeed json are what
-accelerate reads (ZeRO itself needs GPUs; the README says how to run it there)."""
+"""DeepSpeed ZeRO-2 plumbing: the accelerate config file and its DeepSpeed json are what accelerate reads (ZeRO-2
+itself runs in tests/test_deepspeed_cpu.py, one process on this CPU; multi-rank ZeRO on a GPU: scripts/gpu_check.sh)."""
 
 from __future__ import annotations
 
