@@ -31,6 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tools", nargs="+", default=None, help="default: LND MBF (smoke: LND)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 3; smoke: 1)")
     args = parser.parse_args(argv)
+    for flag in ("presets", "tools"):
+        if any("=" in v for v in getattr(args, flag) or []):
+            parser.error(f"--{flag} took a dotted override; put section.key=value overrides before --{flag}")
     return run_reporting_errors(lambda: _run(args), debug=args.debug)
 
 

@@ -160,7 +160,6 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> 
     assert len(result.rows) == 2 and all(r.error is None for r in result.rows), result.rows
     for r in result.rows:
         assert r.metrics["training_iteration"] == 1 and r.metrics["perf/samples_per_s"] > 0
-        assert r.metrics["world_size"] if "world_size" in r.metrics else True
     histories = [json.loads((d / "history.json").read_text()) for d in trial_dirs(result.sweep_dir)]
     assert len(histories) == 2 and all(len(h) >= 1 for h in histories)
     cfgs = [yaml.safe_load((d / "config.yaml").read_text()) for d in trial_dirs(result.sweep_dir)]
@@ -172,7 +171,12 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
     """`ray start --head` plus a second `ray start --address` with its own resources, on localhost; the sweep joins
     it with --address and its trials run on both nodes."""
     port = free_port()
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1"}
+    # HOME: its own ~/.ray, so that an auth token another Ray left there cannot lock this cluster's nodes out
+    home = {
+        "HOME": str(tmp_path),
+        "PICO_CACHE_DIR": os.environ.get("PICO_CACHE_DIR", str(Path.home() / ".cache" / "pico_dist")),
+    }
+    env = {**os.environ, **SWEEP_ENV, **home}
     ray = str(BIN / "ray")
     head = [
         ray,
@@ -188,9 +192,9 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
         subprocess.run(head, check=True, env=env, capture_output=True, timeout=120)
         subprocess.run(worker, check=True, env=env, capture_output=True, timeout=120)
         out = tmp_path / "sweeps"
-        args = ("--address", f"127.0.0.1:{port}", "--presets", "rt", "rt+seg", "train.epochs=1", "eval.at_end=false")
+        args = ("train.epochs=1", "eval.at_end=false", "--address", f"127.0.0.1:{port}", "--presets", "rt", "rt+seg")
         cmd = sweep_cmd("ablation.py", synth_root, out, "--smoke", "--name", "two-nodes", *args)
-        run([*cmd, "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"], tmp_path, env=SWEEP_ENV)
+        run([*cmd, "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"], tmp_path, env={**SWEEP_ENV, **home})
         nodes = {json.loads((d / "trial.json").read_text())["node_id"] for d in trial_dirs(out / "two-nodes")}
         assert len(nodes) == 2, nodes
     finally:

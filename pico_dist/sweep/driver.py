@@ -139,7 +139,7 @@ def init_ray(address: str | None, num_cpus: int | None) -> None:
         return
     kw: dict[str, Any] = {"include_dashboard": True, "log_to_driver": True}
     if address is None:
-        ray.init(num_cpus=num_cpus, **kw)
+        ray.init(address="local", num_cpus=num_cpus, **kw)  # never a cluster `ray start` left on this machine
     else:
         ray.init(address=address, **kw)
 

@@ -203,7 +203,9 @@ def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path) -> No
             num_workers=spec.workers_per_trial, use_gpu=use_gpu, resources_per_worker=resources
         ),
         run_config=ray.train.RunConfig(
-            name=f"{out_dir.name}-train", storage_path=str(out_dir.parent.resolve()), callbacks=[TuneReportCallback()]
+            name=out_dir.name,
+            storage_path=str(Path(spec.sweep_dir).resolve() / "tune" / "train"),
+            callbacks=[TuneReportCallback()],
         ),
     )
     trainer.fit()

@@ -32,7 +32,7 @@ from pico_dist.data.photometric import photometric_batch, photometric_generator
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
-from pico_dist.losses import LossConfig, compute_losses, per_sample_losses
+from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -160,6 +160,15 @@ def model_input(batch: dict, channels_last: bool = False) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last) if channels_last else x
 
 
+def _forward(model: torch.nn.Module, batch: dict, loss_cfg: LossConfig, channels_last: bool) -> dict:
+    """The training forward; diverged weights (NaN/inf outputs, which the rotation head's SVD refuses) end the run
+    as a `NonFiniteLossError`, as a non-finite loss does."""
+    try:
+        return model(model_input(batch, channels_last), decoder=loss_cfg.needs_decoder)
+    except torch.linalg.LinAlgError as e:
+        raise NonFiniteLossError(f"the network's outputs are not finite (diverged weights? lower train.lr): {e}") from e
+
+
 def training_step(
     model: torch.nn.Module,
     batch: dict,
@@ -171,7 +180,7 @@ def training_step(
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Forward, the weighted loss, backward (accumulated), optional clipping, optimiser step."""
     with accelerator.accumulate(model):
-        out = model(model_input(batch, channels_last), decoder=loss_cfg.needs_decoder)
+        out = _forward(model, batch, loss_cfg, channels_last)
         total, terms = compute_losses(out, batch, loss_cfg)
         accelerator.backward(total)
         if clip_grad_norm and accelerator.sync_gradients:
