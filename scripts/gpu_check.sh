@@ -76,7 +76,7 @@ step() {
 }
 
 if [ -n "$WHEELS" ] && [ "$DRY" = 0 ]; then
-  "$PY" -m pip install -q --no-index --no-deps --no-compile --target "$WORK/site" "$WHEELS"/* \
+  "$PY" -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$WORK/site" "$WHEELS"/* \
     && export PYTHONPATH="$WORK/site${PYTHONPATH:+:$PYTHONPATH}"
 fi
 

@@ -28,8 +28,7 @@ from pico_dist.data.crop import (
     CropConfig,
     EmptyMaskError,
     box_with_margin,
-    crop_depth,
-    crop_mask,
+    crop_resize,
     crop_rgb,
     mask_bbox,
 )
@@ -216,7 +215,7 @@ class PICODataset(Dataset):
             return box_with_margin(tight, self.config.margin_px, self.config.square)
         with self._canvas.paste(region) as (rgb, mask, _):
             try:
-                return np.asarray(self.box_source(rgb, mask), dtype=np.float64)
+                return np.asarray(self.box_source(rgb, mask.view(np.bool_)), dtype=np.float64)
             except EmptyMaskError as e:
                 raise DataError(f"{self.split.frames[i].mask}: {e}") from e
 
@@ -243,8 +242,10 @@ class PICODataset(Dataset):
         if not covers(region, needed_bounds(M, out, region.frame_size)):
             region = self._fallback(i)
         with self._canvas.paste(region) as (rgb, mask, depth):
-            if roll is None:
-                rgb_c, mask_c, depth_c = crop_rgb(rgb, box, out), crop_mask(mask, box, out), crop_depth(depth, box, out)
+            if roll is None:  # crop_mask and crop_depth without their frame-sized copies: the same values
+                rgb_c = crop_rgb(rgb, box, out)
+                mask_c = crop_resize(mask, box, out, cv2.INTER_NEAREST) > 0
+                depth_c = crop_resize(depth, box, out, cv2.INTER_NEAREST)
             else:
                 rgb_c, mask_c, depth_c = warp_crops(rgb, mask, depth, M, out)
                 rgb_c, mask_c, depth_c = clip_to_frame(rgb_c, mask_c, depth_c, box, region.frame_size)
@@ -301,11 +302,13 @@ def rolled_mask_box(region: FrameRegion, H: np.ndarray) -> np.ndarray | None:
 def warp_crops(
     rgb: np.ndarray, mask: np.ndarray, depth_mm: np.ndarray, M: np.ndarray, out_size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Crops through the frame -> crop map M (3,3) (a roll composed with the crop): rgb bilinear (S,S,3) uint8,
-    mask nearest (S,S) bool, depth nearest (S,S) float32 mm; zero outside the frame."""
+    """Crops through the frame -> crop map M (3,3) (a roll composed with the crop) of rgb (H,W,3) uint8, mask (H,W)
+    bool or uint8 0/1, depth (H,W) float32 mm: rgb bilinear (S,S,3) uint8, mask nearest (S,S) bool, depth nearest
+    (S,S) float32 mm; zero outside the frame."""
     kw = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     rgb_c = cv2.warpPerspective(rgb, M, out_size, flags=cv2.INTER_LINEAR, **kw)
-    mask_c = cv2.warpPerspective(mask.astype(np.uint8), M, out_size, flags=cv2.INTER_NEAREST, **kw) > 0
+    mask_u8 = mask if mask.dtype == np.uint8 else mask.astype(np.uint8)
+    mask_c = cv2.warpPerspective(mask_u8, M, out_size, flags=cv2.INTER_NEAREST, **kw) > 0
     depth_c = cv2.warpPerspective(depth_mm, M, out_size, flags=cv2.INTER_NEAREST, **kw)
     return rgb_c, mask_c, depth_c
 

@@ -168,7 +168,8 @@ def covers(region: FrameRegion, bounds: tuple[int, int, int, int]) -> bool:
 class FrameCanvas:
     """Frame-sized buffers that a region is pasted into, so that a crop runs the same OpenCV call on the same
     pixels as for the whole frame. Outside the pasted patch the rgb buffer holds stale pixels (a crop must stay
-    inside it: `covers`); the mask and depth buffers are zero there (cleared after each use). One per process."""
+    inside it: `covers`); the mask (uint8 0/1, what OpenCV warps) and depth buffers are zero there (cleared after
+    each use). One per process."""
 
     def __init__(self) -> None:
         self._rgb = self._mask = self._depth = None
@@ -177,15 +178,17 @@ class FrameCanvas:
         W, H = frame_size
         if self._mask is None or self._mask.shape != (H, W):
             self._rgb = np.zeros((H, W, 3), np.uint8)
-            self._mask = np.zeros((H, W), bool)
+            self._mask = np.zeros((H, W), np.uint8)
             self._depth = np.zeros((H, W), np.float32)
         return self._rgb, self._mask, self._depth
 
     @contextlib.contextmanager
     def paste(self, region: FrameRegion) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Yields (rgb (H,W,3), mask (H,W), depth (H,W)) frame-sized arrays holding the region's patches."""
+        """Yields (rgb (H,W,3) uint8, mask (H,W) uint8 0/1, depth (H,W) float32) frame-sized arrays holding the
+        region's patches."""
         if region.is_full_frame:
-            yield region.rgb, region.mask, region.depth
+            mask = region.mask.view(np.uint8) if region.mask.dtype == np.bool_ else region.mask
+            yield region.rgb, mask, region.depth
             return
         rgb, mask, depth = self._buffers(region.frame_size)
         written = []
