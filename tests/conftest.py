@@ -27,3 +27,30 @@ def synth_root(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("synth")
     return generate_dataset(root, tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, progress=False)
+
+
+# ---------------------------------------------------------------- the real-time path (tests/realtime.py)
+
+
+@pytest.fixture(scope="session")
+def random_checkpoint(synth_root, tmp_path_factory) -> Path:
+    """A random-init ResNet-18 (64 px, the demo's crop options) saved as training saves a checkpoint."""
+    from realtime import random_checkpoint
+
+    return random_checkpoint(synth_root, tmp_path_factory.mktemp("ckpt") / "best.pt")
+
+
+@pytest.fixture(scope="session")
+def trained_detector(synth_root, tmp_path_factory):
+    """The crop detector trained on synth_root's TRAIN frames (a DetectorReport)."""
+    from realtime import trained_detector
+
+    return trained_detector(synth_root, tmp_path_factory.mktemp("detector"))
+
+
+@pytest.fixture(scope="session")
+def exported_model(random_checkpoint, trained_detector, tmp_path_factory):
+    """random_checkpoint exported with INT8 and the trained detector (an ExportReport; its folder is model_dir)."""
+    from realtime import exported
+
+    return exported(random_checkpoint, trained_detector.path, tmp_path_factory.mktemp("export"))

@@ -38,6 +38,8 @@ class DetectorConfig:
     join_px: int = 3
     val_fraction: float = 0.1
     seed: int = 0
+    augment_scale: float = 0.25  # random zoom by up to ±25 % (and flips, shifts, brightness/contrast)
+    augment_shift: float = 0.15  # random shift by up to 15 % of the frame
 
     @property
     def input_size(self) -> tuple[int, int]:

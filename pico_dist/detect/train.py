@@ -61,9 +61,12 @@ def detector_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(logits, target) + dice.mean()
 
 
-def training_batch(frames: FrameSet, idx: np.ndarray, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+def training_batch(
+    frames: FrameSet, idx: np.ndarray, rng: np.random.Generator, config: DetectorConfig
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Augmented inputs (B,3,H_in,W_in) and targets (B,1,h,w) for the frames ``idx``."""
-    views = [augment_frame(frames.images[i], frames.masks[i], rng) for i in idx]
+    scale, shift = config.augment_scale, config.augment_shift
+    views = [augment_frame(frames.images[i], frames.masks[i], rng, scale, shift) for i in idx]
     images = np.stack([v[0] for v in views])
     masks = np.stack([v[1] for v in views])
     return torch.from_numpy(normalise_batch(images)), torch.from_numpy(target_map(masks, OUTPUT_STRIDE))
@@ -84,7 +87,7 @@ def fit(frames: FrameSet, config: DetectorConfig, progress: bool = True) -> Join
     for _ in bar:
         order = rng.permutation(len(frames))
         for step in range(steps_per_epoch):
-            x, y = training_batch(frames, order[step * config.batch_size : (step + 1) * config.batch_size], rng)
+            x, y = training_batch(frames, order[step * config.batch_size : (step + 1) * config.batch_size], rng, config)
             loss = detector_loss(net(x), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -49,6 +49,7 @@ class ExportOptions:
     model_name: str | None = None  # registered model name; default pico-<tool>
     alias: str = "champion"
     progress: bool = True
+    threads: int | None = None  # onnxruntime intra-op threads of the checks (None: one per core)
 
 
 @dataclass
@@ -150,7 +151,7 @@ def run_int8(cfg: JobConfig, root: str, model_dir: Path, opts: ExportOptions, fp
     crops = calibration_crops(eval_dataset(cfg, root, cfg.data.train_split), opts.calibration_frames)
     int8_path = quantize_pose(model_dir / "pose.onnx", model_dir / "pose_int8.onnx", crops)
     test = eval_dataset(cfg, root, opts.int8_split)
-    report = int8_accuracy(fp32_session, ort_session(int8_path), test, test.split)
+    report = int8_accuracy(fp32_session, ort_session(int8_path, opts.threads), test, test.split)
     (model_dir / "int8.json").write_text(json.dumps(report.as_dict(), indent=2))
     return report
 
@@ -163,7 +164,7 @@ def export_checkpoint(checkpoint: str | Path, model_dir: str | Path, opts: Expor
     model_dir = Path(model_dir)
     model_dir.mkdir(parents=True, exist_ok=True)
     export_pose(model, model_dir / "pose.onnx", cfg.data.image_size)
-    session = ort_session(model_dir / "pose.onnx")
+    session = ort_session(model_dir / "pose.onnx", opts.threads)
     parity = check_parity(model, session, eval_dataset(cfg, root, "TEST", opts.parity_frames))
     (model_dir / "parity.json").write_text(json.dumps(parity.as_dict(), indent=2))
     if parity.failures:
