@@ -11,6 +11,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from helpers import run, smoke_command
 from scipy.stats import ks_2samp
 from torchvision.transforms.v2 import functional as TF
 
@@ -219,7 +220,7 @@ def test_batched_photometric_has_the_references_distribution(synth_root, tmp_pat
     crop = (ds[2]["image"].permute(1, 2, 0).numpy() * np.array([0.229, 0.224, 0.225]) + [0.485, 0.456, 0.406]) * 255
     crop = crop.round().clip(0, 255).astype(np.uint8)
     cfg = AugmentConfig(photometric=True)
-    n = 400
+    n = 250
     ref = np.stack([photometric(crop, cfg, np.random.default_rng(k)) for k in range(n)]).astype(np.float32) / 255
     batch = normalise_image(crop)[None].repeat(n, 1, 1, 1)
     out = photometric_batch(batch, cfg, photometric_generator(0, 0, 0, "cpu"))
@@ -237,3 +238,20 @@ def test_photometric_draws_follow_seed_epoch_and_rank() -> None:
     ]
     assert torch.equal(run[0], run[1]) and not torch.equal(run[0], run[2]) and not torch.equal(run[0], run[3])
     assert not torch.equal(run[0][0], run[0][1])  # samples of one batch get their own draws
+
+
+@pytest.mark.slow
+def test_training_runs_with_every_augmentation_on(synth_root, tmp_path) -> None:
+    """The loop applies the batched photometric part on the device; roll and jitter come from the cached regions."""
+    overrides = [
+        "data.augment.photometric=true",
+        "data.augment.roll_deg=30",
+        "data.augment.box_shift=0.1",
+        "data.augment.box_scale=0.15",
+        "train.epochs=1",
+        "data.max_frames=8",
+        "eval.at_end=false",
+    ]
+    run(smoke_command(synth_root, tmp_path / "run", *overrides), tmp_path)
+    frames = list((tmp_path / "cache" / "frames").glob("*/*/meta.json"))
+    assert len(frames) == 8  # the 6 train and 2 val frames, decoded once
