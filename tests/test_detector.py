@@ -64,7 +64,7 @@ def test_the_onnx_detector_gives_pytorchs_map(exported_model, trained_detector, 
     rgbs = [SurgRIPESplit(synth_root, "LND", "TEST_OCC")[i].rgb for i in range(2)]
     x = detector_input(rgbs, det.config.input_size)
     session = ort_session(exported_model.model_dir / "detector.onnx")
-    onnx_prob = session.run(None, {"image": x})[0][:, 0]
+    onnx_prob = session.run(None, {"frames": x})[0][:, 0]  # uint8 frames in: normalised in the graph
     assert np.abs(onnx_prob - det.probabilities(x)).max() < 1e-4
     assert exported_model.spec.detector.iou == trained_detector.iou
 

@@ -16,6 +16,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
+from pico_dist.detect.model import resize_frame
 
 
 @dataclass(frozen=True)
@@ -44,15 +45,15 @@ def tight_mask_box(mask: np.ndarray) -> np.ndarray:
 def load_frames(
     split: SurgRIPESplit, input_size: tuple[int, int], indices: list[int] | None = None, progress: bool = True
 ) -> FrameSet:
-    """Frames ``indices`` of ``split`` resized to ``input_size`` (W_in, H_in) (area interpolation), their mask
-    coverage and ground-truth boxes."""
+    """Frames ``indices`` of ``split`` resized to ``input_size`` (W_in, H_in) as the detector sees them, their mask
+    coverage (area interpolation) and ground-truth boxes."""
     indices = list(range(len(split))) if indices is None else indices
     images, masks, boxes, sizes, names = [], [], [], [], []
     for i in tqdm(indices, desc=f"read {split.tool}/{split.split}", disable=not progress, leave=False):
         s = split[i]
         if not s.mask.any():
             raise DataError(f"{split.frames[i].mask}: mask is empty")
-        images.append(cv2.resize(s.rgb, input_size, interpolation=cv2.INTER_AREA))
+        images.append(resize_frame(s.rgb, input_size))  # as at inference
         masks.append(cv2.resize(s.mask.astype(np.float32), input_size, interpolation=cv2.INTER_AREA))
         boxes.append(tight_mask_box(s.mask))
         sizes.append((s.mask.shape[1], s.mask.shape[0]))

@@ -1,7 +1,7 @@
 """The trained crop detector in PyTorch: load and save it, run it on frames, and use it as a crop box source.
 
 ``detector.pt`` holds ``{"state": state dict, "config": DetectorConfig as a dict, "iou": per-split IoU}`` (loaded
-with ``weights_only=True``). The ONNX path (`pico_dist.infer`) runs the exported `ProbabilityNet` and the same
+with ``weights_only=True``). The ONNX path (`pico_dist.infer`) runs the exported `DetectorGraph` and the same
 `pico_dist.detect.boxes` functions, so both give the same boxes.
 """
 
@@ -17,7 +17,7 @@ import torch
 
 from pico_dist.data.crop import BoxSource
 from pico_dist.detect.boxes import Candidate, best_candidate, candidates_from_prob, expand_box, full_frame_box
-from pico_dist.detect.model import JointSegNet, ProbabilityNet, detector_input
+from pico_dist.detect.model import DetectorGraph, JointSegNet, detector_input
 from pico_dist.io import atomic_write
 
 
@@ -58,9 +58,9 @@ class Detector:
         self.config = config
 
     @torch.no_grad()
-    def probabilities(self, inputs: np.ndarray) -> np.ndarray:
-        """Detector inputs (B,3,H_in,W_in) float32 -> joint probability maps (B,h,w) float32."""
-        return ProbabilityNet(self.net)(torch.from_numpy(inputs))[:, 0].numpy()
+    def probabilities(self, frames: np.ndarray) -> np.ndarray:
+        """Resized frames (B,H_in,W_in,3) uint8 (`detector_input`) -> joint probability maps (B,h,w) float32."""
+        return DetectorGraph(self.net)(torch.from_numpy(np.ascontiguousarray(frames)))[:, 0].numpy()
 
     def candidates(self, rgbs: Sequence[np.ndarray]) -> list[list[Candidate]]:
         """Frames (each (H,W,3) uint8 RGB) -> their candidate boxes (full-frame pixel edges), most confident first."""

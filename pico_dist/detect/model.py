@@ -2,8 +2,8 @@
 
 ``JointSegNet`` takes the whole frame resized to the detector's input size (W_in, H_in) (multiples of 16) and gives
 the joint's mask logits at stride 4; `pico_dist.detect.boxes` turns the map into candidate boxes with a confidence.
-Chosen over torchvision's detectors by measurement (README, "The real-time path"): trained from scratch in about a
-minute on two CPU cores it localises the joint, and it costs a few milliseconds per frame.
+`DetectorGraph` is what runs at inference and is exported: resized RGB frames as uint8 in (normalised in the graph),
+probabilities out. Chosen over a torchvision detector by measurement (README, "The real-time path").
 """
 
 from __future__ import annotations
@@ -54,20 +54,27 @@ class JointSegNet(nn.Module):
         return self.head(d2)
 
 
-class ProbabilityNet(nn.Module):
-    """``net`` followed by a sigmoid: the graph that is exported to ONNX (B,3,H,W) -> (B,1,H/4,W/4) in [0,1]."""
+class DetectorGraph(nn.Module):
+    """The inference graph (exported to ONNX): frames (B,H_in,W_in,3) uint8 RGB, as `detector_input` gives them ->
+    joint probabilities (B,1,H_in/4,W_in/4) in [0,1]. The ImageNet normalisation of `normalise_batch` runs in the
+    graph, where onnxruntime does it faster than numpy."""
 
     def __init__(self, net: JointSegNet):
         super().__init__()
         self.net = net
+        self.register_buffer("scale", torch.from_numpy(1.0 / (255.0 * IMAGENET_STD)).view(1, 3, 1, 1))
+        self.register_buffer("shift", torch.from_numpy(IMAGENET_MEAN / IMAGENET_STD).view(1, 3, 1, 1))
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, frames: Tensor) -> Tensor:
+        x = frames.permute(0, 3, 1, 2).float() * self.scale - self.shift
         return torch.sigmoid(self.net(x))
 
 
 def resize_frame(rgb: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
-    """A frame rgb (H,W,3) uint8 resized to the detector input (W_in, H_in) -> (H_in, W_in, 3) uint8 (area)."""
-    return cv2.resize(rgb, input_size, interpolation=cv2.INTER_AREA)
+    """A frame rgb (H,W,3) uint8 resized to the detector input (W_in, H_in) -> (H_in, W_in, 3) uint8. Bilinear:
+    0.1 ms a frame here, where area interpolation took 1.4-3 ms of the 16.7 ms a 60 FPS frame has; training and
+    inference both resize with this function."""
+    return cv2.resize(rgb, input_size, interpolation=cv2.INTER_LINEAR)
 
 
 def normalise_batch(frames: np.ndarray) -> np.ndarray:
@@ -77,5 +84,5 @@ def normalise_batch(frames: np.ndarray) -> np.ndarray:
 
 
 def detector_input(rgbs: list[np.ndarray], input_size: tuple[int, int]) -> np.ndarray:
-    """Frames (each (H,W,3) uint8, any size) -> the detector's input batch (B,3,H_in,W_in) float32."""
-    return normalise_batch(np.stack([resize_frame(f, input_size) for f in rgbs]))
+    """Frames (each (H,W,3) uint8 RGB, any size) -> the `DetectorGraph`'s input (B,H_in,W_in,3) uint8."""
+    return np.stack([resize_frame(f, input_size) for f in rgbs])

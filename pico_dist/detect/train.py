@@ -103,7 +103,7 @@ def frame_ious(detector: Detector, frames: FrameSet, batch_size: int = 16) -> tu
     ious, counts = [], []
     for start in range(0, len(frames), batch_size):
         images = frames.images[start : start + batch_size]
-        probs = detector.probabilities(normalise_batch(images))
+        probs = detector.probabilities(images)
         for k, prob in enumerate(probs):
             i = start + k
             cands = detector.from_prob(prob, tuple(int(v) for v in frames.frame_sizes[i]))

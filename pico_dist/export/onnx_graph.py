@@ -55,8 +55,9 @@ def export_onnx(
     output_names: Sequence[str],
     verbose: bool = False,
 ) -> Path:
-    """Export ``module`` (eval mode, fp32) on ``example`` (B,C,H,W), B >= 2 so the batch axis stays symbolic, to one
-    ``.onnx`` file with a dynamic batch axis. The dynamo exporter's progress lines are shown only with ``verbose``."""
+    """Export ``module`` (eval mode, fp32 weights) on ``example`` (B,...), B >= 2 so the batch axis stays symbolic, to
+    one ``.onnx`` file with a dynamic batch axis. The dynamo exporter's progress lines are shown only with
+    ``verbose``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     module = module.eval().float()
@@ -65,7 +66,7 @@ def export_onnx(
     with torch.no_grad(), contextlib.redirect_stdout(sink):
         torch.onnx.export(
             module,
-            (example.float().contiguous(),),
+            (example.contiguous(),),
             str(path),
             dynamo=True,
             external_data=False,

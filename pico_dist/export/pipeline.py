@@ -120,14 +120,15 @@ def model_spec(cfg: JobConfig, split: SurgRIPESplit, int8: bool, detector: Detec
 
 
 def export_detector(path: str | Path, model_dir: Path) -> DetectorSpec:
-    """The trained detector (``detector.pt``) as ``model_dir/detector.onnx`` (probabilities, dynamic batch)."""
+    """The trained detector (``detector.pt``) as ``model_dir/detector.onnx``: resized uint8 RGB frames in,
+    probabilities out, dynamic batch."""
     from pico_dist.detect.detector import load_detector
-    from pico_dist.detect.model import OUTPUT_STRIDE, ProbabilityNet
+    from pico_dist.detect.model import OUTPUT_STRIDE, DetectorGraph
 
     det = load_detector(path)
     c = det.config
-    example = torch.zeros(2, 3, c.input_height, c.input_width)
-    export_onnx(ProbabilityNet(det.net), example, model_dir / "detector.onnx", "image", ["prob"])
+    example = torch.zeros(2, c.input_height, c.input_width, 3, dtype=torch.uint8)
+    export_onnx(DetectorGraph(det.net), example, model_dir / "detector.onnx", "frames", ["prob"])
     iou = json.loads(json.dumps(_detector_iou(path)))
     return DetectorSpec("detector.onnx", c.input_width, c.input_height, OUTPUT_STRIDE, c.threshold, c.join_px, iou)
 

@@ -28,8 +28,8 @@ K_CONVENTION = (
 
 @dataclass(frozen=True)
 class DetectorSpec:
-    """The exported detector (``detector.onnx``): input (B,3,input_height,input_width) normalised like the pose
-    crops, output the joint probability map (B,1,H/stride,W/stride); cells above ``threshold`` are the joint."""
+    """The exported detector (``detector.onnx``): input the frames resized (bilinear) to (B,input_height,input_width,3)
+    uint8 RGB, output the joint probability map (B,1,H/stride,W/stride); cells above ``threshold`` are the joint."""
 
     file: str = "detector.onnx"
     input_width: int = 256
