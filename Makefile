@@ -16,14 +16,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e ".[synth,deepspeed,dev]"
 	touch $(STAMP)
 
-# The main job on built-in synthetic data: data set -> checks -> training -> evaluation -> MLflow.
+# The main job on built-in synthetic data: data set -> checks -> training -> evaluation -> MLflow, then the real-time
+# path: a crop detector (few epochs), the best demo run exported to ONNX (+INT8) and registered, infer on TEST frames.
 demo: $(STAMP) $(DEMO)/.complete
 	$(BIN)/pico-dist check-data $(DEMO)
 	$(BIN)/pico-dist data-summary $(DEMO)
 	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
 	  $(BIN)/accelerate launch --num_processes 1 --num_machines 1 --mixed_precision no --dynamo_backend no \
 	  train.py --config configs/demo.yaml data.root=$(DEMO)
-	@echo "Results: runs/demo/eval/results.md; browse the run: $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db"
+	$(BIN)/pico-dist train-detector --data $(DEMO) --out runs/demo/detector --epochs 8 --threads 1
+	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
+	  $(BIN)/pico-dist export --experiment pico-demo --metric val/loss --mode min \
+	  --detector runs/demo/detector --int8 --out runs/demo/export
+	$(BIN)/pico-dist infer --model runs/demo/export --images $(DEMO)/LND/TEST/image --max-frames 8 --out runs/demo/infer
+	@echo "Results: runs/demo/eval/results.md; poses and drawings: runs/demo/infer; browse the run: $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db"
 
 $(DEMO)/.complete: $(STAMP)
 	$(BIN)/pico-dist synth --out $(DEMO) --tools LND --train 240 --test 40 --test-occ 40 --workers 2

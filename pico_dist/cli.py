@@ -95,9 +95,13 @@ def _detector_box_source(checkpoint: str, detector: str):
 
 
 def _train_detector(args: argparse.Namespace) -> int:
+    import torch
+
     from pico_dist.detect.detector import DetectorConfig
     from pico_dist.detect.train import train_detector
 
+    if args.threads:  # on a machine shared with other work one thread can be several times faster than two
+        torch.set_num_threads(args.threads)
     config = DetectorConfig(
         input_width=args.input_width, input_height=args.input_height, width=args.width, epochs=args.epochs,
         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
@@ -165,11 +169,12 @@ def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=positive_int, default=30)
     p.add_argument("--batch-size", type=positive_int, default=8)
     p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--width", type=positive_int, default=16, help="channels of the first layer")
+    p.add_argument("--width", type=positive_int, default=8, help="channels of the first layer")
     p.add_argument("--input-width", type=positive_int, default=256, help="frames resized to this (multiple of 16)")
     p.add_argument("--input-height", type=positive_int, default=144)
     p.add_argument("--splits", nargs="*", default=["TEST", "TEST_OCC"], help="splits to report the IoU on")
     p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's, one a core)")
     p.set_defaults(func=_train_detector)
 
     p = sub.add_parser("export", parents=[common], help="a run's best checkpoint -> ONNX (+INT8), checked, registered")

@@ -29,7 +29,7 @@ class DetectorConfig:
 
     input_width: int = 256
     input_height: int = 144
-    width: int = 16
+    width: int = 8  # width 16 localised no better in the same training time and ran 2.4x slower (README)
     epochs: int = 30
     batch_size: int = 8
     lr: float = 3e-3
