@@ -34,6 +34,7 @@ from pico_dist.data.photometric import (
     gaussian_blur,
     photometric_batch,
     photometric_generator,
+    prepare_images,
 )
 from pico_dist.data.pseudo_depth import PseudoDepthCache
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -255,3 +256,14 @@ def test_training_runs_with_every_augmentation_on(synth_root, tmp_path) -> None:
     run(smoke_command(synth_root, tmp_path / "run", *overrides), tmp_path)
     frames = list((tmp_path / "cache" / "frames").glob("*/*/meta.json"))
     assert len(frames) == 8  # the 6 train and 2 val frames, decoded once
+
+
+def test_training_items_carry_uint8_images_that_the_device_normalises_bit_for_bit(synth_root, tmp_path) -> None:
+    split = SurgRIPESplit(synth_root, "LND", "TRAIN")
+    as_float = PICODataset(split, [0, 1, 2], cache_dir=tmp_path)
+    as_uint8 = PICODataset(split, [0, 1, 2], cache_dir=tmp_path, normalise=False)
+    u8 = torch.stack([as_uint8[i]["image"] for i in range(3)])
+    assert u8.dtype == torch.uint8 and u8.shape == (3, 3, 224, 224)
+    assert torch.equal(prepare_images(u8), torch.stack([as_float[i]["image"] for i in range(3)]))
+    augmented = prepare_images(u8, AugmentConfig(photometric=True), photometric_generator(0, 0, 0, "cpu"))
+    assert augmented.dtype == torch.float32 and not torch.equal(augmented, prepare_images(u8))

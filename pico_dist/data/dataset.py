@@ -101,13 +101,19 @@ def normalise_image(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
 
 
+def uint8_image(rgb: np.ndarray) -> torch.Tensor:
+    """uint8 (H,W,3) RGB -> uint8 (3,H,W), for `pico_dist.data.photometric.prepare_images` on the device."""
+    return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))
+
+
 class PICODataset(Dataset):
     """Crops, targets and pseudo-depth for the frames ``indices`` of a SurgRIPE split.
 
     Frames are read through the frame cache (`pico_dist.data.frame_cache`; ``config.frame_cache``) when the box
     is the mask's (the default ``box_source``): items are the same bit for bit with the cache on or off. Roll is
     one warp of the crop (the roll composed with the crop's map), never of the frame. Photometric augmentation is
-    not applied here: the training loop applies it to batches on the training device (`pico_dist.data.photometric`).
+    not applied here: the training loop applies it to batches on the training device (`pico_dist.data.photometric`),
+    where it also normalises the uint8 images of a training set built with ``normalise=False``.
     """
 
     def __init__(
@@ -119,8 +125,10 @@ class PICODataset(Dataset):
         box_source: BoxSource | None = None,
         train: bool = False,
         with_depth: bool = True,
+        normalise: bool = True,
     ):
         self.split = split
+        self.normalise = normalise  # False: ``image`` is the uint8 crop (3,S,S); the loop normalises on the device
         self.indices = list(range(len(split))) if indices is None else list(indices)
         self.config = config
         cache_root = Path(cache_dir or default_cache_dir())
@@ -255,7 +263,7 @@ class PICODataset(Dataset):
         xy, z = encode_translation(pose_t[:, 3], K_t, box_t, out, c.scale_invariant_z)
         z_to_mm, R_crop = crop_decoding(K_t, box_t, out, c.scale_invariant_z, c.allocentric)
         return {
-            "image": normalise_image(rgb_c),
+            "image": normalise_image(rgb_c) if self.normalise else uint8_image(rgb_c),
             "mask": torch.from_numpy(mask_c.astype(np.float32))[None],
             "depth": torch.from_numpy(depth_c)[None],
             "R": pose_t[:, :3].float(),
@@ -289,9 +297,9 @@ def rolled_mask_box(region: FrameRegion, H: np.ndarray) -> np.ndarray | None:
     wx1, wy1 = min(W, int(np.ceil(xy[:, 0].max())) + 2), min(Hf, int(np.ceil(xy[:, 1].max())) + 2)
     if wx0 >= wx1 or wy0 >= wy1:
         return None
-    M = _translation(-wx0, -wy0) @ H @ _translation(*region.mask_origin)
-    window = cv2.warpPerspective(
-        region.mask.astype(np.uint8), M, (wx1 - wx0, wy1 - wy0), flags=cv2.INTER_NEAREST,
+    M = _translation(-wx0, -wy0) @ H @ _translation(*region.mask_origin)  # affine: a roll's H is (K Rz K⁻¹)
+    window = cv2.warpAffine(
+        region.mask.astype(np.uint8), M[:2], (wx1 - wx0, wy1 - wy0), flags=cv2.INTER_NEAREST,
         borderMode=cv2.BORDER_CONSTANT, borderValue=0,
     )  # fmt: skip
     if not window.any():
@@ -304,12 +312,18 @@ def warp_crops(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Crops through the frame -> crop map M (3,3) (a roll composed with the crop) of rgb (H,W,3) uint8, mask (H,W)
     bool or uint8 0/1, depth (H,W) float32 mm: rgb bilinear (S,S,3) uint8, mask nearest (S,S) bool, depth nearest
-    (S,S) float32 mm; zero outside the frame."""
+    (S,S) float32 mm; zero outside the frame. M is affine (last row 0 0 1, as a roll's K Rz K⁻¹ is) or projective."""
     kw = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    rgb_c = cv2.warpPerspective(rgb, M, out_size, flags=cv2.INTER_LINEAR, **kw)
-    mask_u8 = mask if mask.dtype == np.uint8 else mask.astype(np.uint8)
-    mask_c = cv2.warpPerspective(mask_u8, M, out_size, flags=cv2.INTER_NEAREST, **kw) > 0
-    depth_c = cv2.warpPerspective(depth_mm, M, out_size, flags=cv2.INTER_NEAREST, **kw)
+    affine = np.allclose(M[2], [0.0, 0.0, 1.0], rtol=0.0, atol=1e-12)
+
+    def warp(a: np.ndarray, flags: int) -> np.ndarray:
+        if affine:
+            return cv2.warpAffine(a, M[:2], out_size, flags=flags, **kw)
+        return cv2.warpPerspective(a, M, out_size, flags=flags, **kw)
+
+    rgb_c = warp(rgb, cv2.INTER_LINEAR)
+    mask_c = warp(mask if mask.dtype == np.uint8 else mask.astype(np.uint8), cv2.INTER_NEAREST) > 0
+    depth_c = warp(depth_mm, cv2.INTER_NEAREST)
     return rgb_c, mask_c, depth_c
 
 

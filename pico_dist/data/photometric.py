@@ -104,11 +104,14 @@ def gaussian_blur(x: torch.Tensor, sigma: torch.Tensor, kernel_px: int = BLUR_KE
     return y.reshape(B, C, H, W)
 
 
-def photometric_batch(images: torch.Tensor, cfg: AugmentConfig, g: torch.Generator) -> torch.Tensor:
-    """Photometric augmentation of ImageNet-normalised images (B,3,H,W) on their device -> the same layout."""
-    mean = torch.tensor(IMAGENET_MEAN, device=images.device, dtype=torch.float32).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, device=images.device, dtype=torch.float32).view(1, 3, 1, 1)
-    x = (images.float() * std + mean).clamp_(0.0, 1.0)
+def _imagenet(device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    mean = torch.tensor(IMAGENET_MEAN, device=device, dtype=torch.float32).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=device, dtype=torch.float32).view(1, 3, 1, 1)
+    return mean, std
+
+
+def photometric(x: torch.Tensor, cfg: AugmentConfig, g: torch.Generator) -> torch.Tensor:
+    """Colour jitter, blur and noise of images x (B,3,H,W) float32 in [0,1] -> the same, each sample its own draws."""
     x = color_jitter(x, cfg, g)
     B = x.shape[0]
     blurred = (torch.rand(B, generator=g, device=g.device) < cfg.blur_probability).nonzero().flatten()
@@ -117,4 +120,28 @@ def photometric_batch(images: torch.Tensor, cfg: AugmentConfig, g: torch.Generat
         x[blurred] = gaussian_blur(x[blurred], sigma[blurred])
     if cfg.noise_std > 0:
         x = (x + torch.randn(x.shape, generator=g, device=g.device) * cfg.noise_std).clamp_(0.0, 1.0)
+    return x
+
+
+def photometric_batch(images: torch.Tensor, cfg: AugmentConfig, g: torch.Generator) -> torch.Tensor:
+    """Photometric augmentation of ImageNet-normalised images (B,3,H,W) on their device -> the same layout."""
+    mean, std = _imagenet(images.device)
+    x = photometric((images.float() * std + mean).clamp_(0.0, 1.0), cfg, g)
     return ((x - mean) / std).to(images.dtype)
+
+
+def prepare_images(
+    images: torch.Tensor, cfg: AugmentConfig | None = None, g: torch.Generator | None = None
+) -> torch.Tensor:
+    """A training batch's images on the device, ready for the network: uint8 (B,3,H,W) RGB (what the training
+    Dataset hands over: 4x fewer bytes through the loader's shared memory and to the GPU) -> float32 ImageNet-
+    normalised, with the photometric augmentation when ``cfg.photometric``. The normalisation is ``(v / 255 - mean)
+    / std`` in float32, the Dataset's own (`normalise_image`), bit for bit. Float input is taken as normalised
+    already (only augmented)."""
+    if images.is_floating_point():
+        return photometric_batch(images, cfg, g) if cfg is not None and cfg.photometric else images
+    mean, std = _imagenet(images.device)
+    x = images.float() / 255.0
+    if cfg is not None and cfg.photometric:
+        x = photometric(x, cfg, g)
+    return (x - mean) / std

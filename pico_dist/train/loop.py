@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 
 from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.digest import split_digest
-from pico_dist.data.photometric import photometric_batch, photometric_generator
+from pico_dist.data.photometric import photometric_generator, prepare_images
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
@@ -116,7 +116,7 @@ def build_datasets(cfg: JobConfig) -> tuple[SurgRIPESplit, PICODataset, PICOData
     train_idx, val_idx = train_val_split(n, d.val_fraction, d.split_seed)
     if not val_idx:
         raise ValueError(f"{split.dir}: {n} frames leave no validation frame with val_fraction={d.val_fraction}")
-    train_ds = PICODataset(split, train_idx, d, d.cache_dir, train=True)
+    train_ds = PICODataset(split, train_idx, d, d.cache_dir, train=True, normalise=False)  # uint8 images
     val_ds = PICODataset(split, val_idx, d, d.cache_dir, train=False)
     return split, train_ds, val_ds
 
@@ -198,15 +198,14 @@ def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobCon
     steps = len(loader) if cfg.train.max_steps_per_epoch is None else min(len(loader), cfg.train.max_steps_per_epoch)
     bar = tqdm(total=steps, desc=f"epoch {epoch}", disable=not accelerator.is_local_main_process, leave=False)
     wait_s, start = 0.0, time.perf_counter()
-    aug = cfg.data.augment  # photometric augmentation runs on the batch, on the training device
+    aug = cfg.data.augment  # normalisation and photometric augmentation run on the batch, on the training device
     photo = photometric_generator(cfg.train.seed, epoch, accelerator.process_index, accelerator.device)
     it = iter(loader)
     for _ in range(steps):
         t0 = time.perf_counter()
         batch = next(it)
         wait_s += time.perf_counter() - t0
-        if aug.photometric:
-            batch = {**batch, "image": photometric_batch(batch["image"], aug, photo)}
+        batch = {**batch, "image": prepare_images(batch["image"], aug, photo)}
         total, terms = training_step(
             model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm, cfg.train.channels_last
         )
