@@ -127,7 +127,7 @@ def test_the_best_sweep_child_is_exported_logged_and_registered(
     run = client.get_run(best)
     assert {"export/int8_delta/rot_error_deg", "export/parity/rotation_deg_max"} <= set(run.data.metrics)
     listed = {f.path for f in client.list_artifacts(best, "export")}
-    assert {"export/pose.onnx", "export/pose_int8.onnx", "export/detector.onnx", "export/model.json"} <= listed
+    assert {"export/detector.onnx", "export/model.json", "export/int8.json", "export/parity.json"} <= listed
     import mlflow.onnx
 
     mlflow.set_tracking_uri(tracking)

@@ -22,14 +22,30 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.export.parity import pose_difference, predict_poses_onnx
-from pico_dist.metrics import pose_metrics
+from pico_dist.metrics import add_distance_mm, add_pass, cmd_pass, rot_error_deg, trans_error_mm
 
 #: The accepted INT8 change on TEST, INT8 minus fp32 (a warning beyond it): mean rotation error at most +1°, mean
 #: translation error at most +0.5 mm, ADD(10%) at most 0.02 lower (two frames in a hundred).
 INT8_BOUND: dict[str, float] = {"rot_error_deg": 1.0, "trans_error_mm": 0.5, "add_10": -0.02}
 
-#: The metrics whose change is reported (and logged as ``export/int8_delta/<name>``).
-DELTA_METRICS = ("rot_error_deg", "trans_error_mm", "add_10", "add_mean_mm", "adds_10", "cmd5")
+#: The official metrics whose change is reported (and logged as ``export/int8_delta/<name>``). Not ADD-S: its
+#: nearest-neighbour search over joint.npy took 10 s per graph on 40 frames here, 40 % of the export.
+DELTA_METRICS = ("rot_error_deg", "trans_error_mm", "add_10", "add_mean_mm", "cmd5")
+
+
+def accuracy(P_pred: np.ndarray, P_gt: np.ndarray, model_points: np.ndarray, diameter_mm: float) -> dict[str, float]:
+    """The `DELTA_METRICS` (means over frames; fractions 0..1) of P_pred against P_gt (N,3,4) mm, with the official
+    metric functions."""
+    R_p, t_p, R_g, t_g = P_pred[:, :, :3], P_pred[:, :, 3], P_gt[:, :, :3], P_gt[:, :, 3]
+    rot, trans = rot_error_deg(R_p, R_g), trans_error_mm(t_p, t_g)
+    add = add_distance_mm(R_p, t_p, R_g, t_g, model_points)
+    return {
+        "rot_error_deg": float(rot.mean()),
+        "trans_error_mm": float(trans.mean()),
+        "add_10": float(add_pass(add, diameter_mm).mean()),
+        "add_mean_mm": float(add.mean()),
+        "cmd5": float(cmd_pass(trans, rot).mean()),
+    }
 
 
 def calibration_crops(dataset: PICODataset, frames: int) -> np.ndarray:
@@ -100,11 +116,8 @@ def int8_accuracy(fp32_session, int8_session, dataset: PICODataset, split: SurgR
     P_gt = np.stack([split.pose(i) for i in dataset.indices])
     P_fp32 = predict_poses_onnx(fp32_session, dataset)
     P_int8 = predict_poses_onnx(int8_session, dataset)
-    args = (P_gt, split.model_points, split.diameter_mm, split.K, split.symmetries)
-    m32, m8 = pose_metrics(P_fp32, *args).as_dict(), pose_metrics(P_int8, *args).as_dict()
+    m32 = accuracy(P_fp32, P_gt, split.model_points, split.diameter_mm)
+    m8 = accuracy(P_int8, P_gt, split.model_points, split.diameter_mm)
     delta = {k: m8[k] - m32[k] for k in DELTA_METRICS}
-    pick = lambda m: {k: m[k] for k in DELTA_METRICS}  # noqa: E731
     diff = pose_difference(P_fp32, P_int8).summary()
-    return Int8Report(
-        split.split, len(dataset), pick(m32), pick(m8), delta, diff, dict(INT8_BOUND), bound_exceeded(delta)
-    )
+    return Int8Report(split.split, len(dataset), m32, m8, delta, diff, dict(INT8_BOUND), bound_exceeded(delta))

@@ -100,10 +100,11 @@ def log_export(
     model_name: str,
     alias: str = "champion",
 ) -> dict[str, Any]:
-    """Log the export to run ``run_id``: the folder as artifacts (``export/``), each ONNX graph in ``files`` (name ->
-    path; ``pose`` first) with MLflow's ONNX flavour, the ``pose`` graph registered as ``model_name`` (with
-    ``model.json``, the detector and the model points as extra files) and ``alias`` set on its new version; INT8 as
-    ``<model_name>-int8`` likewise. Returns {flavour name: registered version}."""
+    """Log the export to run ``run_id``: the folder's small files (``model.json``, the checks' reports, the model
+    points, ``detector.onnx``) as artifacts under ``export/``; each pose graph in ``files`` (name -> path; ``pose``
+    first) with MLflow's ONNX flavour (``onnx_<name>``, with those files as extra files, so that a registered version
+    is a whole real-time folder), registered as ``model_name`` (INT8: ``<model_name>-int8``) with ``alias`` set on
+    the new version. Returns {registered name: version}."""
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per extra file otherwise
     import mlflow
     import onnx
@@ -113,7 +114,8 @@ def log_export(
     extra = [str(p) for p in sorted(model_dir.iterdir()) if p.suffix in (".json", ".npy") or p.name == "detector.onnx"]
     versions: dict[str, Any] = {}
     with mlflow.start_run(run_id=run_id):
-        mlflow.log_artifacts(str(model_dir), artifact_path="export")
+        for path in extra:  # the pose graphs go in once, as models
+            mlflow.log_artifact(path, artifact_path="export")
         mlflow.log_metrics(metrics)
         for name, path in files.items():
             registered = model_name if name == "pose" else f"{model_name}-{name.removeprefix('pose_')}"
