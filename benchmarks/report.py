@@ -68,6 +68,15 @@ def main() -> None:
             f"{data['dataset_samples_per_s_cold_cache']:.0f} samples/s with a cold pseudo-depth cache, "
             f"{data['dataset_samples_per_s_warm_cache']:.0f} warm ({data['dataset_warm_vs_cold_speedup']:.2f}x)."
         )
+        if "cached_samples_per_s_per_worker_augmented" in data:
+            fast = data["cached_batch_rates_per_worker_augmented"]["fastest_tenth"]
+            print(
+                f"Frame cache (224 px, jitter + roll; load average {data['load_average'][0]:.1f}): per worker "
+                f"{data['cached_samples_per_s_per_worker_augmented']:.0f} samples/s (fastest tenth of batches "
+                f"{fast:.0f}), DataLoader with 1 worker {data['dataloader_1_worker_samples_per_s_augmented']:.0f}; "
+                f"batched photometric {data['photometric_batch_ms_per_batch_of_8']:.0f} ms per 8 on {data['device']};"
+                f" the model trains {data['model_train_samples_per_s']:.2f} samples/s there."
+            )
     if tp:
         r1, r2 = tp["runs"]["1_process"], tp["runs"]["2_process"]
         print(
