@@ -9,7 +9,8 @@
 # bf16) -> ddp (DDP on every GPU; skipped with one) -> zero2 (DeepSpeed ZeRO-2 on every GPU, 2 epochs) -> resume
 # (ZeRO-2 stopped after 1 epoch, resumed from last_state/: the same weights as zero2) -> data_pipeline
 # (benchmarks/data_pipeline.py --device cuda: loader rate per worker beside the GPU's training rate) -> realtime
-# (the CUDA-provider latency, when benchmarks/realtime*.py exists). Writes one JSON (README: "The GPU check").
+# (benchmarks/latency.py: the real-time path, onnxruntime's CUDA provider where installed). Writes one JSON
+# (README: "The GPU check").
 # --dry-run prints the plan and writes the JSON with every step "planned", running nothing (the tests use it).
 set -uo pipefail
 
@@ -100,11 +101,10 @@ step resume_first 45 "${ZERO2[@]}" "${SMOKE[@]}" train.mixed_precision=bf16 trai
 step resume 45 "${ZERO2[@]}" "${SMOKE[@]}" train.mixed_precision=bf16 train.resume=auto "train.output_dir=$WORK/resume"
 step data_pipeline 90 "$PY" benchmarks/data_pipeline.py --frames 64 --device cuda --model-steps 20 \
   --out "$WORK/data_pipeline.json"
-REALTIME=$(ls benchmarks/realtime*.py 2>/dev/null | head -1)
-if [ -n "$REALTIME" ]; then
-  step realtime 45 "$PY" "$REALTIME" --device cuda --out "$WORK/realtime.json"
+if [ -f benchmarks/latency.py ]; then  # the real-time path: onnxruntime's CUDA provider when it has one
+  step realtime 45 "$PY" benchmarks/latency.py --configs paper --threads 8 --rounds 10 --out "$WORK/realtime.json"
 else
-  skip realtime "no benchmarks/realtime*.py yet (the real-time path's latency benchmark)"
+  skip realtime "no benchmarks/latency.py (the real-time path's latency benchmark)"
 fi
 
 "$PY" scripts/gpu_check_report.py --work "$WORK" --steps "$STEPS" --out "$OUT" --dry-run "$DRY" \
