@@ -4,6 +4,7 @@ roll of the frame, and photometric augmentation on batches with the reference's 
 
 from __future__ import annotations
 
+import json
 import math
 import mmap
 import os
@@ -267,3 +268,13 @@ def test_training_items_carry_uint8_images_that_the_device_normalises_bit_for_bi
     assert torch.equal(prepare_images(u8), torch.stack([as_float[i]["image"] for i in range(3)]))
     augmented = prepare_images(u8, AugmentConfig(photometric=True), photometric_generator(0, 0, 0, "cpu"))
     assert augmented.dtype == torch.float32 and not torch.equal(augmented, prepare_images(u8))
+
+
+def test_a_damaged_entry_is_rebuilt(synth_root, tmp_path) -> None:
+    ds = dataset(synth_root, tmp_path, True)
+    first = ds[0]
+    (entry,) = [p for p in (tmp_path / "frames").glob("*/*") if p.is_dir()]
+    (entry / "meta.json").write_text("{not json")
+    again = dataset(synth_root, tmp_path, True)
+    assert_same_items([first], [again[0]])
+    assert again.frame_cache.misses == 1 and json.loads((entry / "meta.json").read_text())["version"] == 1

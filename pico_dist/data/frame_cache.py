@@ -267,15 +267,20 @@ class FrameCache:
         return self.dir / key[:2] / key
 
     def load(self, key: str) -> FrameRegion | None:
-        """The cached region (memory-mapped, read-only), or None when absent."""
+        """The cached region (memory-mapped, read-only), or None when absent (or damaged: then it is removed, to be
+        written again)."""
         path = self._path(key)
         try:
             meta = json.loads((path / "meta.json").read_text())
+            mapped = _map(path / "region.bin")
         except FileNotFoundError:
             self.misses += 1
             return None
+        except (OSError, ValueError):  # a truncated or unreadable entry (a disk that filled up, a hand edit)
+            shutil.rmtree(path, ignore_errors=True)
+            self.misses += 1
+            return None
         self.hits += 1
-        mapped = _map(path / "region.bin")
         rgb, mask, depth = (_view(mapped, meta, name, dtype) for name, dtype in _ARRAYS)
         return FrameRegion(
             rgb,
