@@ -17,6 +17,9 @@ from natsort import natsorted
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
+#: OpenCV >= 4.10 decodes straight to RGB (no BGR -> RGB copy of every frame afterwards).
+_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
+
 
 @dataclass(frozen=True)
 class Frame:
@@ -41,14 +44,14 @@ def image_files(folder: str | Path) -> list[Path]:
 def read_frame(path: Path) -> Frame:
     """One image file -> a Frame (RGB), or a Frame with the reason it cannot be read."""
     try:
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR if _IMREAD_RGB is None else _IMREAD_RGB)
     except cv2.error as e:  # pragma: no cover - OpenCV returns None for most bad files
-        bgr, why = None, str(e).splitlines()[0]
+        img, why = None, str(e).splitlines()[0]
     else:
         why = "cannot be decoded as an image"
-    if bgr is None:
+    if img is None:
         return Frame(path.stem, None, f"{path}: {why}")
-    return Frame(path.stem, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    return Frame(path.stem, img if _IMREAD_RGB is not None else cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
 
 
 def image_frames(files: list[Path], prefetch: int = 8, workers: int = 2) -> Iterator[Frame]:
