@@ -52,6 +52,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/train_throughput.py
 	$(BIN)/python benchmarks/pose_priors.py
 	$(BIN)/python benchmarks/accuracy.py
+	$(BIN)/python benchmarks/sweep_overhead.py
 
 clean:
 	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache

@@ -61,12 +61,13 @@ def main() -> None:
     def report(result) -> None:
         write_report(records_from_trials([asdict(r) for r in result.rows]), result.sweep_dir)
 
-    t0 = time.perf_counter()
+    t0, t0_epoch = time.perf_counter(), time.time()
     result = run_sweep(opts, ablation_space(list(ABLATION_PRESETS), ["LND"], [0]), on_done=report)
     wall = time.perf_counter() - t0
     trial_s = [float(r.metrics["train_s"]) for r in result.rows]
     slots = min(args.cpus, len(trial_s))
     total = sum(trial_s)
+    phases = sweep_phases(result.sweep_dir, t0_epoch, t0_epoch + wall, slots, total)
     write_result(
         {
             "what": "smoke ablation grid (6 presets x LND x 1 seed) on a local Ray: sweep wall time vs its trials",
@@ -78,11 +79,30 @@ def main() -> None:
             "sum_trial_s": round(total, 1),
             "overhead_fraction": round((wall * slots - total) / total, 3),
             "goal": "< 0.15",
+            **phases,
             "per_trial_status": [r.status for r in result.rows],
-            "epochs": json.loads(json.dumps(overrides)),
+            "overrides": overrides,
         },
         args.out,
     )
+
+
+def sweep_phases(sweep_dir: Path, start: float, end: float, slots: int, sum_trial_s: float) -> dict[str, float]:
+    """Where the overhead sits: start-up (sweep start to the first trial's start: MLflow server, Ray, Tune, the
+    first actors), the span in which trials run (its own overhead: gaps between trials), and the tail (report,
+    shutdown). Times from each trial's ``trial.json`` (start) and ``summary.json`` (end), epoch seconds."""
+    starts, ends = [], []
+    for d in (sweep_dir / "trials").iterdir():
+        if (d / "trial.json").is_file() and (d / "summary.json").is_file():
+            starts.append(json.loads((d / "trial.json").read_text())["started"])
+            ends.append((d / "summary.json").stat().st_mtime)
+    span = max(ends) - min(starts)
+    return {
+        "startup_s": round(min(starts) - start, 1),
+        "trials_span_s": round(span, 1),
+        "tail_s": round(end - max(ends), 1),
+        "overhead_fraction_within_span": round((span * slots - sum_trial_s) / sum_trial_s, 3),
+    }
 
 
 if __name__ == "__main__":

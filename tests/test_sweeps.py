@@ -3,6 +3,7 @@ are stopped, killed and resumed. Nothing is mocked."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -115,6 +116,11 @@ def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_pat
     logged = {f.path for f in client.list_artifacts(parent.info.run_id, "report")}
     assert {"report/ablation.md", "report/ablation.csv", "report/ablation.png"} <= logged
 
+    rebuilt = tmp_path / "rebuilt"  # the report again, from MLflow alone
+    report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", "pico-sweeps"]
+    run([*report_cmd, "--tracking-uri", mlflow_uri, "--out", str(rebuilt)], tmp_path, env=SWEEP_ENV)
+    assert (rebuilt / "ablation.md").read_text() == md
+
 
 @pytest.mark.slow
 def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp_path, mlflow_uri) -> None:
@@ -198,7 +204,40 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
         nodes = {json.loads((d / "trial.json").read_text())["node_id"] for d in trial_dirs(out / "two-nodes")}
         assert len(nodes) == 2, nodes
     finally:
-        subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=120)
+        stop_cluster(port)
+
+
+def stop_cluster(port: int) -> None:
+    """Stop the Ray processes of the cluster on ``port`` only (`ray stop` would stop every Ray on the machine,
+    the in-process one of another test or another user's included): those whose command line names the port."""
+    import psutil
+
+    procs = []
+    for proc in psutil.process_iter(["cmdline"]):
+        cmdline = " ".join(proc.info["cmdline"] or [])
+        if "ray" in cmdline and (f":{port}" in cmdline or f"port={port}" in cmdline or f"port {port}" in cmdline):
+            procs.append(proc)
+    procs += [child for proc in procs for child in _children(proc)]  # agents that retitle themselves `ray::…`
+    for proc in procs:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            proc.terminate()
+    _, alive = psutil.wait_procs(procs, timeout=20)
+    for proc in alive:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            proc.kill()
+    current = Path("/tmp/ray/ray_current_cluster")  # what `ray stop` also removes: it names the stopped cluster
+    with contextlib.suppress(OSError):
+        if current.read_text().strip().endswith(f":{port}"):
+            current.unlink()
+
+
+def _children(proc) -> list:
+    import psutil
+
+    try:
+        return proc.children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
 
 
 def _wait_for(predicate, timeout_s: float, what: str) -> None:

@@ -21,7 +21,7 @@ import os
 import time
 import uuid
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -98,20 +98,25 @@ class SweepResult:
 
 
 @contextmanager
-def tracking_server(uri: str | None) -> Iterator[tuple[str, str]]:
+def tracking_server(uri: str | None, while_starting: Callable[[], None] = lambda: None) -> Iterator[tuple[str, str]]:
     """(the http(s) tracking URI trials log to, how to browse the runs afterwards): ``uri`` (or
     $MLFLOW_TRACKING_URI) when it is a server, else a local ``mlflow server`` on that sqlite store (started here,
-    stopped on exit; browse it with ``mlflow ui --backend-store-uri <store>``)."""
+    stopped on exit; browse it with ``mlflow ui --backend-store-uri <store>``). ``while_starting`` runs while a
+    local server starts up (the sweep starts Ray meanwhile)."""
     resolved = resolve_tracking_uri(uri)
     check_tracking_uri(resolved)
     if resolved.startswith(("http://", "https://")):
+        while_starting()
         yield resolved, resolved
         return
     if not resolved.startswith("sqlite:///"):
         raise ValueError(f"tracking URI {resolved}: a sweep needs an http(s) server or a sqlite:/// store to serve")
     db = Path(resolved.removeprefix("sqlite:///"))
-    with MlflowServer(db.parent, backend_store_uri=resolved) as server:
+    server = MlflowServer(db.parent, backend_store_uri=resolved).start(while_starting)
+    try:
         yield server.uri, f"mlflow ui --backend-store-uri {resolved}"
+    finally:
+        server.stop()
 
 
 def start_parent_run(uri: str, experiment: str, name: str, run_id: str | None, tags: dict[str, str]) -> str:
@@ -130,18 +135,25 @@ def start_parent_run(uri: str, experiment: str, name: str, run_id: str | None, t
 # ---------------------------------------------------------------------------------------------- ray and tune
 
 
-def init_ray(address: str | None, num_cpus: int | None) -> None:
-    """Join ``address`` (``auto``, ``host:port``, ``ray://…``; or $RAY_ADDRESS) or start a local Ray."""
+def init_ray(address: str | None, num_cpus: int | None) -> bool:
+    """Join ``address`` (``auto``, ``host:port``, ``ray://…``; or $RAY_ADDRESS) or start a local Ray; True when this
+    call connected (the sweep then disconnects at its end, which stops a local Ray)."""
     import ray
 
     address = address or os.environ.get("RAY_ADDRESS") or None
     if ray.is_initialized():
-        return
+        return False
     kw: dict[str, Any] = {"include_dashboard": True, "log_to_driver": True}
     if address is None:
-        ray.init(address="local", num_cpus=num_cpus, **kw)  # never a cluster `ray start` left on this machine
+        # Always a new Ray, never one that `ray start` left on this machine; its actors (Ray Train's placement-group
+        # cleaner among them) find its API server by RAY_API_SERVER_ADDRESS, not by /tmp/ray/ray_current_cluster,
+        # which may name another (or a dead) cluster.
+        port = _free_port()
+        env = {"RAY_API_SERVER_ADDRESS": f"http://127.0.0.1:{port}"}
+        ray.init(address="local", num_cpus=num_cpus, dashboard_port=port, runtime_env={"env_vars": env}, **kw)
     else:
         ray.init(address=address, **kw)
+    return True
 
 
 def trial_resources(opts: SweepOptions, workers_per_trial: int) -> dict[str, float]:
@@ -153,6 +165,20 @@ def trial_resources(opts: SweepOptions, workers_per_trial: int) -> dict[str, flo
         return {"cpu": 0.5}
     gpus = opts.gpus_per_trial if torch.cuda.is_available() or opts.address else 0.0
     return {"cpu": opts.cpus_per_trial, "gpu": gpus}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _shutdown_ray() -> None:
+    import ray
+
+    ray.shutdown()
 
 
 def build_tuner(
@@ -177,7 +203,11 @@ def build_tuner(
     return tune.Tuner(
         trainable,
         param_space=param_space,
-        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, **tune_config_kw),
+        # One-process trials reuse their actor (no new Python, torch and CUDA start per trial); the trial resets
+        # Accelerate's process-wide state itself.
+        tune_config=tune.TuneConfig(
+            max_concurrent_trials=opts.max_concurrent, reuse_actors=workers_per_trial == 1, **tune_config_kw
+        ),
         run_config=tune.RunConfig(
             name=opts.name,
             storage_path=storage,
@@ -232,7 +262,13 @@ def run_sweep(
     state_file = sweep_dir / "sweep.json"
     previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
     sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
-    with tracking_server(opts.tracking_uri) as (uri, _):
+    ray_session = ExitStack()  # disconnects from Ray at the end when this sweep connected (stops a local Ray)
+
+    def start_ray() -> None:
+        if init_ray(opts.address, opts.num_cpus):
+            ray_session.callback(_shutdown_ray)
+
+    with ray_session, tracking_server(opts.tracking_uri, start_ray) as (uri, _):
         parent_name, tags = sweep_run_name(opts.name, param_space), {**opts.tags, "sweep_id": sweep_id}
         parent = start_parent_run(uri, opts.experiment, parent_name, previous.get("parent_run_id"), tags)
         browse = "\n".join(sweep_browse_lines(resolve_tracking_uri(opts.tracking_uri), uri, parent, sweep_id))
@@ -253,7 +289,6 @@ def run_sweep(
             checkpoint_every=opts.checkpoint_every,
             **(spec_extra or {}),
         )
-        init_ray(opts.address, opts.num_cpus)
         status = "FAILED"
         try:
             results = build_tuner(opts, spec, param_space, tune_config_kw or {}, workers_per_trial).fit()

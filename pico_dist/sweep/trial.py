@@ -155,6 +155,7 @@ def _train_and_report(
     from pico_dist.train.loop import EpochEnd, train
 
     cfg = load_config(config, overrides)
+    _reset_accelerate_state()
 
     def on_epoch_end(e: EpochEnd) -> None:
         metrics = {**e.logs, "epoch": float(e.epoch), "improved": float(e.improved)}
@@ -171,6 +172,15 @@ def _train_and_report(
         best = {k.removeprefix("best/"): v for k, v in final.items() if k.startswith("best/")}
         final["objective"] = objective_value(objective, best)
     report(final, checkpoint=None)
+
+
+def _reset_accelerate_state() -> None:
+    """Forget the previous trial's Accelerate singletons (a reused Tune actor runs several trials in one process,
+    and their settings, e.g. mixed precision, may differ). Ray Train's process group, if any, is left alone."""
+    from accelerate.state import AcceleratorState, GradientState
+
+    AcceleratorState._reset_state(reset_partial_state=False)
+    GradientState._reset_state()
 
 
 def _worker_loop(config: dict[str, Any]) -> None:

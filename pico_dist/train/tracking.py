@@ -19,6 +19,7 @@ import shlex
 import subprocess
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote, urlencode
@@ -314,7 +315,9 @@ class MlflowServer:
         self._proc: subprocess.Popen | None = None
         self._log = None
 
-    def start(self) -> MlflowServer:
+    def start(self, while_starting: Callable[[], None] | None = None) -> MlflowServer:
+        """Launch the server and wait for its health check; ``while_starting`` runs in between (a sweep starts Ray
+        there: the server's start-up, its store's migrations included, takes seconds)."""
         import sys
 
         self.root.mkdir(parents=True, exist_ok=True)
@@ -335,6 +338,12 @@ class MlflowServer:
         ]
         self._log = open(self.root / "mlflow-server.log", "w")  # noqa: SIM115 - closed in stop()
         self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root)
+        if while_starting is not None:
+            try:
+                while_starting()
+            except BaseException:
+                self.stop()
+                raise
         deadline = time.monotonic() + self.startup_timeout_s
         while time.monotonic() < deadline:
             if self._proc.poll() is not None:
