@@ -24,7 +24,7 @@ demo: $(STAMP) $(DEMO)/.complete
 	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
 	  $(BIN)/accelerate launch --num_processes 1 --num_machines 1 --mixed_precision no --dynamo_backend no \
 	  train.py --config configs/demo.yaml data.root=$(DEMO)
-	$(BIN)/pico-dist train-detector --data $(DEMO) --out runs/demo/detector --epochs 8 --threads 1
+	$(BIN)/pico-dist train-detector --data $(DEMO) --out runs/demo/detector --epochs 16 --threads 1
 	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
 	  $(BIN)/pico-dist export --experiment pico-demo --metric val/loss --mode min \
 	  --detector runs/demo/detector --int8 --out runs/demo/export

@@ -1,8 +1,8 @@
 """Parity of the exported pose graph with PyTorch on real frames: the raw outputs and the final poses.
 
 Both paths decode with the same `predicted_pose` (the ONNX outputs' SVD beside the graph), so the pose difference
-measures the graph alone. Tolerances (`PARITY_TOLERANCE`, README "The real-time path"): measured differences on the
-demo's model are ~1e-6 in the raw values and ~1e-4 ° / 1e-4 mm in the poses, two orders under them.
+measures the graph alone. Tolerances (`PARITY_TOLERANCE`, README "The real-time path"): measured on the demo's model,
+3e-7 in the raw rotation values and 3e-5 ° / 2e-5 mm in the poses, two to three orders under them.
 """
 
 from __future__ import annotations
