@@ -78,7 +78,7 @@ def random_export(encoder: str, size: int, data: Path, work: Path, threads: int)
                              "data.square=true", f"data.cache_dir={work / 'cache'}"])  # fmt: skip
     torch.manual_seed(0)
     ckpt = save_checkpoint(work / "best.pt", {"model": PICO(encoder).state_dict(), "config": cfg.to_dict()})
-    det = save_detector(work / "detector.pt", JointSegNet(16), DetectorConfig(), {})
+    det = save_detector(work / "detector.pt", JointSegNet(DetectorConfig().width), DetectorConfig(), {})
     opts = ExportOptions(detector=str(det), int8=True, parity_frames=4, calibration_frames=32, threads=threads)
     return export_checkpoint(ckpt, work / "export", opts).model_dir
 
@@ -147,6 +147,31 @@ def ratios(r: dict) -> dict[str, float]:
     }
 
 
+LABELS = {
+    "torch_full": "PyTorch, full forward",
+    "torch_decoder_free": "PyTorch, decoder-free",
+    "ort_fp32": "ORT fp32 (dynamo export)",
+    "ort_int8": "ORT INT8 (static QDQ, per-channel)",
+    "end_to_end_fp32": "end to end, fp32: image file in, pose out (detector included)",
+    "end_to_end_int8": "end to end, INT8: image file in, pose out (detector included)",
+}
+
+
+def markdown_table(result: dict, provider: str = "CPUExecutionProvider") -> str:
+    """The README's table: per configuration and variant, per-frame median / p95 ms and FPS at batch 1 and 8."""
+    rows = ["| config | path | batch 1: median / p95 ms | FPS | batch 8: median / p95 ms a frame | FPS |"]
+    rows.append("|---|---|---:|---:|---:|---:|")
+    for c in result["providers"][provider].values():
+        name = f"{c['encoder']} {c['image_size']} px ({c['weights']})"
+        for k, label in LABELS.items():
+            b1, b8 = c["batch_1"][k], c["batch_8"][k]
+            rows.append(
+                f"| {name} | {label} | {b1['per_frame_ms_median']:.1f} / {b1['per_frame_ms_p95']:.1f} | "
+                f"{b1['fps']:.1f} | {b8['per_frame_ms_median']:.1f} / {b8['per_frame_ms_p95']:.1f} | {b8['fps']:.1f} |"
+            )
+    return "\n".join(rows)
+
+
 def demo_data(tmp: Path) -> Path:
     """data/demo when `make demo` wrote it, else a small synthetic set (24 TRAIN, 16 TEST frames) under ``tmp``."""
     root = ROOT / "data" / "demo"
@@ -185,6 +210,7 @@ def main() -> None:
             }
     result["load_average_after"] = os.getloadavg()
     write_result(result, args.out)
+    print(markdown_table(result))
 
 
 if __name__ == "__main__":
