@@ -53,6 +53,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/pose_priors.py
 	$(BIN)/python benchmarks/accuracy.py
 	$(BIN)/python benchmarks/sweep_overhead.py
+	$(BIN)/python benchmarks/detector_choice.py
+	$(BIN)/python benchmarks/latency.py
 
 clean:
 	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache
