@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
+from tqdm.auto import tqdm
 
 from pico_dist.data.dataset import PICODataset
 from pico_dist.geometry.pose_encoding import predicted_pose
@@ -79,12 +80,15 @@ class ParityReport:
 
 
 @torch.no_grad()
-def check_parity(model: PICO, session, dataset: PICODataset, batch_size: int = 8) -> ParityReport:
+def check_parity(
+    model: PICO, session, dataset: PICODataset, batch_size: int = 8, progress: bool = False
+) -> ParityReport:
     """PyTorch's decoder-free forward against the ONNX session on every frame of ``dataset``."""
     model = model.eval().float()
     diffs: dict[str, list[float]] = {"rotation_values": [], "xy": [], "z_relative": []}
     P_torch, P_onnx = [], []
-    for batch in DataLoader(dataset, batch_size=batch_size, shuffle=False):
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    for batch in tqdm(loader, desc="parity", disable=not progress, leave=False):
         ref = model.forward_pose(batch["image"])
         got = run_pose(session, batch["image"].numpy())
         rot = "rot_raw" if "rot_raw" in got else "R"
@@ -97,9 +101,10 @@ def check_parity(model: PICO, session, dataset: PICODataset, batch_size: int = 8
     return ParityReport(len(dataset), {k: max(v) for k, v in diffs.items()}, difference.summary())
 
 
-def predict_poses_onnx(session, dataset: PICODataset, batch_size: int = 16) -> np.ndarray:
+def predict_poses_onnx(session, dataset: PICODataset, batch_size: int = 16, progress: bool = False) -> np.ndarray:
     """P_pred (N,3,4) mm of the ONNX pose graph over ``dataset`` (its crops), decoded by `predicted_pose`."""
     poses = []
-    for batch in DataLoader(dataset, batch_size=batch_size, shuffle=False):
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    for batch in tqdm(loader, desc="poses (onnx)", disable=not progress, leave=False):
         poses.append(predicted_pose(run_pose(session, batch["image"].numpy()), batch).double())
     return torch.cat(poses).numpy()

@@ -129,7 +129,7 @@ def export_detector(path: str | Path, model_dir: Path) -> DetectorSpec:
     c = det.config
     example = torch.zeros(2, c.input_height, c.input_width, 3, dtype=torch.uint8)
     export_onnx(DetectorGraph(det.net), example, model_dir / "detector.onnx", "frames", ["prob"])
-    iou = json.loads(json.dumps(_detector_iou(path)))
+    iou = _detector_iou(path)
     return DetectorSpec("detector.onnx", c.input_width, c.input_height, OUTPUT_STRIDE, c.threshold, c.join_px, iou)
 
 
@@ -152,7 +152,7 @@ def run_int8(cfg: JobConfig, root: str, model_dir: Path, opts: ExportOptions, fp
     crops = calibration_crops(eval_dataset(cfg, root, cfg.data.train_split), opts.calibration_frames)
     int8_path = quantize_pose(model_dir / "pose.onnx", model_dir / "pose_int8.onnx", crops)
     test = eval_dataset(cfg, root, opts.int8_split)
-    report = int8_accuracy(fp32_session, ort_session(int8_path, opts.threads), test, test.split)
+    report = int8_accuracy(fp32_session, ort_session(int8_path, opts.threads), test, test.split, opts.progress)
     (model_dir / "int8.json").write_text(json.dumps(report.as_dict(), indent=2))
     return report
 
@@ -166,7 +166,7 @@ def export_checkpoint(checkpoint: str | Path, model_dir: str | Path, opts: Expor
     model_dir.mkdir(parents=True, exist_ok=True)
     export_pose(model, model_dir / "pose.onnx", cfg.data.image_size)
     session = ort_session(model_dir / "pose.onnx", opts.threads)
-    parity = check_parity(model, session, eval_dataset(cfg, root, "TEST", opts.parity_frames))
+    parity = check_parity(model, session, eval_dataset(cfg, root, "TEST", opts.parity_frames), progress=opts.progress)
     (model_dir / "parity.json").write_text(json.dumps(parity.as_dict(), indent=2))
     if parity.failures:
         raise ParityError(f"{model_dir / 'pose.onnx'}: differs from PyTorch: {'; '.join(parity.failures)}")

@@ -111,11 +111,13 @@ def bound_exceeded(delta: dict[str, float], bound: dict[str, float] = INT8_BOUND
     return out
 
 
-def int8_accuracy(fp32_session, int8_session, dataset: PICODataset, split: SurgRIPESplit) -> Int8Report:
+def int8_accuracy(
+    fp32_session, int8_session, dataset: PICODataset, split: SurgRIPESplit, progress: bool = False
+) -> Int8Report:
     """The official metrics of both graphs on ``dataset``'s crops against ``split``'s ground truth."""
     P_gt = np.stack([split.pose(i) for i in dataset.indices])
-    P_fp32 = predict_poses_onnx(fp32_session, dataset)
-    P_int8 = predict_poses_onnx(int8_session, dataset)
+    P_fp32 = predict_poses_onnx(fp32_session, dataset, progress=progress)
+    P_int8 = predict_poses_onnx(int8_session, dataset, progress=progress)
     m32 = accuracy(P_fp32, P_gt, split.model_points, split.diameter_mm)
     m8 = accuracy(P_int8, P_gt, split.model_points, split.diameter_mm)
     delta = {k: m8[k] - m32[k] for k in DELTA_METRICS}
