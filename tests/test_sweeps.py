@@ -195,8 +195,10 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
     ]
     worker = [ray, "start", f"--address=127.0.0.1:{port}", "--num-cpus=1", '--resources={"second_node": 1}']
     try:
-        subprocess.run(head, check=True, env=env, capture_output=True, timeout=120)
-        subprocess.run(worker, check=True, env=env, capture_output=True, timeout=120)
+        for cmd in (head, worker):
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+            shown = f"{' '.join(cmd)}: exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+            assert proc.returncode == 0, shown
         out = tmp_path / "sweeps"
         args = ("train.epochs=1", "eval.at_end=false", "--address", f"127.0.0.1:{port}", "--presets", "rt", "rt+seg")
         cmd = sweep_cmd("ablation.py", synth_root, out, "--smoke", "--name", "two-nodes", *args)
