@@ -79,7 +79,9 @@ def random_export(encoder: str, size: int, data: Path, work: Path, threads: int)
     torch.manual_seed(0)
     ckpt = save_checkpoint(work / "best.pt", {"model": PICO(encoder).state_dict(), "config": cfg.to_dict()})
     det = save_detector(work / "detector.pt", JointSegNet(DetectorConfig().width), DetectorConfig(), {})
-    opts = ExportOptions(detector=str(det), int8=True, parity_frames=4, calibration_frames=32, threads=threads)
+    opts = ExportOptions(
+        detector=str(det), int8=True, parity_frames=4, calibration_frames=32, threads=threads, progress=False
+    )
     return export_checkpoint(ckpt, work / "export", opts).model_dir
 
 
