@@ -177,13 +177,19 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
     """`ray start --head` plus a second `ray start --address` with its own resources, on localhost; the sweep joins
     it with --address and its trials run on both nodes."""
     port = free_port()
-    # HOME: its own ~/.ray, so that an auth token another Ray left there cannot lock this cluster's nodes out
+    # HOME: its own ~/.ray with its own auth token, and token auth on for every node and the driver. Left unset,
+    # the mode is whatever this process inherited: an earlier in-process ray.init() sets RAY_AUTH_MODE=token in
+    # os.environ (Ray >= 2.5x enables token auth for new local clusters), and `ray start` then fails for want of
+    # a token in this HOME.
     home = {
         "HOME": str(tmp_path),
         "PICO_CACHE_DIR": os.environ.get("PICO_CACHE_DIR", str(Path.home() / ".cache" / "pico_dist")),
+        "RAY_AUTH_MODE": "token",
     }
     env = {**os.environ, **SWEEP_ENV, **home}
     ray = str(BIN / "ray")
+    token = subprocess.run([ray, "get-auth-token", "--generate"], env=env, capture_output=True, text=True, timeout=60)
+    assert token.returncode == 0 and (tmp_path / ".ray" / "auth_token").is_file(), token.stderr[-3000:]
     head = [
         ray,
         "start",
