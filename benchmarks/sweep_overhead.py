@@ -9,6 +9,11 @@ MLflow server, and compares the sweep's wall time with its trials' own training 
 is the share of the trials' time spent on Ray start-up, scheduling, actor start, Tune's checkpoint copies,
 reporting and the report. Goal (issue 8): under 15 % here.
 
+Before the sweep, the same run times the two fixed costs no sweep on a fresh local Ray can avoid, each alone: a bare
+``ray.init`` (local Ray, dashboard on, as the sweep starts it) and a fresh ``mlflow server`` on a new sqlite store
+(migrations included). They start concurrently in a sweep, so the floor of the overhead is
+``max(ray, mlflow) × slots / Σ trial time``: when it alone exceeds the goal, the goal cannot be met on that grid.
+
     python benchmarks/sweep_overhead.py [--data DIR] [--epochs 2] [--cpus 2] [overrides ...]
 """
 
@@ -61,6 +66,7 @@ def main() -> None:
     def report(result) -> None:
         write_report(records_from_trials([asdict(r) for r in result.rows]), result.sweep_dir)
 
+    fixed = fixed_costs(work)
     t0, t0_epoch = time.perf_counter(), time.time()
     result = run_sweep(opts, ablation_space(list(ABLATION_PRESETS), ["LND"], [0]), on_done=report)
     wall = time.perf_counter() - t0
@@ -80,11 +86,32 @@ def main() -> None:
             "overhead_fraction": round((wall * slots - total) / total, 3),
             "goal": "< 0.15",
             **phases,
+            **fixed,
+            "overhead_floor_fraction": round(max(fixed.values()) * slots / total, 3),
             "per_trial_status": [r.status for r in result.rows],
             "overrides": overrides,
         },
         args.out,
     )
+
+
+def fixed_costs(work: Path) -> dict[str, float]:
+    """Seconds to a ready local Ray (as `init_ray` starts it: dashboard on) and to a ready fresh MLflow server, each
+    measured alone and stopped again."""
+    import ray
+
+    from pico_dist.sweep.driver import init_ray
+    from pico_dist.train.tracking import MlflowServer
+
+    t = time.perf_counter()  # the server first: Ray's processes take a while to exit after shutdown
+    MlflowServer(work / "fixed", backend_store_uri=f"sqlite:///{work / 'fixed' / 'mlflow.db'}").start().stop()
+    mlflow_s = time.perf_counter() - t
+    t = time.perf_counter()
+    init_ray(None, 2)
+    ray_s = time.perf_counter() - t
+    ray.shutdown()
+    time.sleep(5.0)  # let the stopped Ray's processes exit before the sweep starts its own
+    return {"ray_start_s": round(ray_s, 1), "mlflow_start_s": round(mlflow_s, 1)}
 
 
 def sweep_phases(sweep_dir: Path, start: float, end: float, slots: int, sum_trial_s: float) -> dict[str, float]:
