@@ -85,3 +85,17 @@ def test_the_estimator_gives_infers_pose(exported_model, synth_root, tmp_path, m
     assert np.allclose(P, runtime.estimate([rgb])[0].P, atol=1e-6)
     with pytest.raises(ValueError, match="cannot be decoded"):
         estimator.predict(str(tmp_path / "missing.png"))
+
+
+def test_sessions_do_not_spin_after_a_run(exported_model, synth_root) -> None:
+    """The detector and the pose graph run one after the other: neither session's threads may spin on after its
+    run (spinning doubled the pair's time at batch 1 here); a session's thread count is its own."""
+    from pico_dist.infer.session import ort_session
+
+    runtime = PoseRuntime(exported_model.model_dir)
+    for session in (runtime.pose_session, runtime.detector_session, ort_session(runtime.pose_file, threads=1)):
+        assert session.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    assert ort_session(runtime.pose_file, threads=1).get_session_options().intra_op_num_threads == 1
+    image = synth_root / "LND" / "TEST" / "image" / "2.png"
+    rgb = cv2.cvtColor(cv2.imread(str(image)), cv2.COLOR_BGR2RGB)
+    assert is_rotation_array(runtime.estimate([rgb])[0].P[:, :3])
