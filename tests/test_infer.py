@@ -93,9 +93,10 @@ def test_sessions_do_not_spin_after_a_run(exported_model, synth_root) -> None:
     from pico_dist.infer.session import ort_session
 
     runtime = PoseRuntime(exported_model.model_dir)
-    for session in (runtime.pose_session, runtime.detector_session, ort_session(runtime.pose_file, threads=1)):
+    one_thread = ort_session(runtime.pose_file, threads=1)
+    for session in (runtime.pose_session, runtime.detector_session, one_thread):
         assert session.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "0"
-    assert ort_session(runtime.pose_file, threads=1).get_session_options().intra_op_num_threads == 1
+    assert one_thread.get_session_options().intra_op_num_threads == 1
     image = synth_root / "LND" / "TEST" / "image" / "2.png"
     rgb = cv2.cvtColor(cv2.imread(str(image)), cv2.COLOR_BGR2RGB)
     assert is_rotation_array(runtime.estimate([rgb])[0].P[:, :3])

@@ -179,7 +179,7 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
     port = free_port()
     # HOME: its own ~/.ray with its own auth token, and token auth on for every node and the driver. Left unset,
     # the mode is whatever this process inherited: an earlier in-process ray.init() sets RAY_AUTH_MODE=token in
-    # os.environ (Ray >= 2.5x enables token auth for new local clusters), and `ray start` then fails for want of
+    # os.environ (Ray 2.60 enables token auth for new local clusters), and `ray start` then fails for want of
     # a token in this HOME.
     home = {
         "HOME": str(tmp_path),
