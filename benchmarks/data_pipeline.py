@@ -5,6 +5,7 @@
 - the frame cache: the time to build it once, then samples/s per loader worker for 224 px crops with the training
   augmentation on (box jitter and roll in the worker; the batched photometric part timed separately, on the
   training device), in-process (items + collation into batches) and through a DataLoader with one worker;
+- the item's own cost, by the CPU time of the thread that made it, in this process and inside the DataLoader's worker;
 - the model's consumption rate: samples/s of a training step of the paper's network (ResNet-50, 224 px, batch 8,
   preset ``full``) on the same device, so that the two rates stand side by side.
 Goal: at least 400 samples/s per loader worker, judged both per wall-clock second and per CPU second of the worker
@@ -104,6 +105,32 @@ def loader_samples_per_s(ds: PICODataset, passes: int) -> tuple[float, float, di
     return n / (time.perf_counter() - start), n / (_children_cpu_s() - cpu), rates(gaps)
 
 
+class ThreadTimed(torch.utils.data.Dataset):
+    """``ds`` whose items carry ``item_thread_s``: the CPU seconds of the thread that made them (`time.thread_time`),
+    so that an item's own cost in a DataLoader worker can be told from the rest of the worker's work."""
+
+    def __init__(self, ds: PICODataset) -> None:
+        self.ds = ds
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int) -> dict:
+        start = time.thread_time()
+        item = self.ds[i]
+        item["item_thread_s"] = torch.tensor(time.thread_time() - start)
+        return item
+
+
+def item_thread_cpu_ms(ds: PICODataset, passes: int) -> dict[str, float]:
+    """Mean thread CPU ms of one item made in this process and made inside a one-worker DataLoader."""
+    timed = ThreadTimed(ds)
+    here = [float(timed[i]["item_thread_s"]) for _ in range(passes) for i in range(len(ds))]
+    loader = DataLoader(timed, batch_size=BATCH, num_workers=1, drop_last=True)
+    there = [float(t) for _ in range(passes) for batch in loader for t in batch["item_thread_s"]]
+    return {"in_process": 1e3 * float(np.mean(here)), "in_dataloader_worker": 1e3 * float(np.mean(there))}
+
+
 def photometric_ms_per_batch(ds: PICODataset, device: torch.device, repeats: int = 20) -> float:
     """The batched part on the training device: uint8 images -> photometric augmentation -> normalised."""
     images = torch.stack([ds[i]["image"] for i in range(BATCH)]).to(device)
@@ -178,6 +205,7 @@ def main() -> None:
         aug_ds = dataset(root, cache, cached=True, augment=AUGMENT)
         cached_aug, cached_aug_cpu, cached_aug_rates = per_sample(aug_ds, passes=3, desc="cache, augmented")
         loader_rate, loader_cpu_rate, loader_rates = loader_samples_per_s(aug_ds, passes=3)
+        item_cpu = item_thread_cpu_ms(aug_ds, passes=3)
         photo_ms = photometric_ms_per_batch(aug_ds, device)  # on a CPU: one thread (on this shared 2-core
         # machine more threads oversubscribe: 2 threads measured 11x slower than 1 under load)
         torch.set_num_threads(os.cpu_count() or 1)  # the model: all the device's cores (or the GPU)
@@ -212,6 +240,9 @@ def main() -> None:
         "dataloader_1_worker_samples_per_s_augmented": loader_rate,
         "dataloader_1_worker_samples_per_worker_cpu_s_augmented": loader_cpu_rate,
         "dataloader_1_worker_batch_rates_augmented": loader_rates,
+        # The item itself, by the CPU time of the thread that made it: in this process and in the worker.
+        "item_thread_cpu_ms_augmented": item_cpu,
+        "item_thread_cpu_worker_vs_in_process": item_cpu["in_dataloader_worker"] / item_cpu["in_process"],
         "photometric_batch_ms_per_batch_of_8": photo_ms,
         "photometric_threads": 1 if device.type == "cpu" else None,
         "photometric_batch_samples_per_s": BATCH / photo_ms * 1e3,

@@ -97,6 +97,8 @@ def test_sessions_do_not_spin_after_a_run(exported_model, synth_root) -> None:
     for session in (runtime.pose_session, runtime.detector_session, one_thread):
         assert session.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "0"
     assert one_thread.get_session_options().intra_op_num_threads == 1
+    spinning = ort_session(runtime.pose_file, threads=1, spinning=True)  # what benchmarks/ort_spinning.py compares
+    assert spinning.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "1"
     image = synth_root / "LND" / "TEST" / "image" / "2.png"
     rgb = cv2.cvtColor(cv2.imread(str(image)), cv2.COLOR_BGR2RGB)
     assert is_rotation_array(runtime.estimate([rgb])[0].P[:, :3])

@@ -25,15 +25,17 @@ def available_providers(prefer_cuda: bool = True) -> list[str]:
     return (["CUDAExecutionProvider"] if cuda else []) + ["CPUExecutionProvider"]
 
 
-def ort_session(path: str | Path, threads: int | None = None, providers: Sequence[str] | None = None):
+def ort_session(
+    path: str | Path, threads: int | None = None, providers: Sequence[str] | None = None, spinning: bool = False
+):
     """An onnxruntime InferenceSession of ``path`` with all graph optimisations, ``threads`` intra-op threads (None:
     onnxruntime's default, one per core) and ``providers`` (default `available_providers`).
 
-    Its threads do not spin once a run ends (``session.intra_op.allow_spinning=0``): the detector and the pose
-    graph run one after the other on every batch, and with spinning on, the threads of the session that just ran
-    spin on for a while and take the cores from the next one — measured here, the pair took 31 ms at batch 1 with
-    spinning and 18 ms without (ResNet-50 INT8 and the detector, 2 cores). (A pool shared by all sessions was as
-    fast, but onnxruntime then refuses every session made with a pool of its own, its quantiser's included.)"""
+    Its threads do not spin once a run ends unless ``spinning`` (``session.intra_op.allow_spinning``): the detector
+    and the pose graph run one after the other on every batch, and with spinning on, the threads of the session
+    that just ran spin on for a while and take the cores from the next one — `benchmarks/ort_spinning.py` measures
+    the pair both ways. (One pool shared by all sessions is not an option: onnxruntime then refuses every session
+    made with a pool of its own, its quantiser's included.)"""
     import onnxruntime as ort
 
     path = Path(path)
@@ -44,7 +46,7 @@ def ort_session(path: str | Path, threads: int | None = None, providers: Sequenc
     if threads is not None:
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
     so.log_severity_level = 3  # errors only
     try:
         return ort.InferenceSession(str(path), so, providers=list(providers or available_providers()))
