@@ -135,6 +135,11 @@ def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | 
     ]
 
 
+def accelerate_with_config(config: str) -> list[str]:
+    """`accelerate launch --config_file configs/accelerate/<config>`, the options after it to add."""
+    return [str(BIN / "accelerate"), "launch", "--config_file", str(ROOT / "configs" / "accelerate" / config)]
+
+
 def accelerate_launch(processes: int, port: int | None = None, quiet: bool = False) -> list[str]:
     """`accelerate launch` on this CPU machine with `processes` ranks (gloo DDP when > 1), on a free port."""
     cmd = [

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import BIN, ROOT, free_port, run, run_failing, smoke_command
+from helpers import BIN, ROOT, accelerate_with_config, free_port, run, run_failing, smoke_command
 
 from pico_dist.train.checkpoint import load_checkpoint
 
@@ -23,10 +23,7 @@ FAST = ["data.max_frames=8", "data.image_size=64", "eval.at_end=false", "train.m
 def deepspeed_launch(processes: int = 1) -> list[str]:
     """`accelerate launch` with the ZeRO-2 config (run from the repository: it names configs/deepspeed/zero2.json)."""
     return [
-        str(BIN / "accelerate"),
-        "launch",
-        "--config_file",
-        str(ROOT / "configs" / "accelerate" / "deepspeed_zero2.yaml"),
+        *accelerate_with_config("deepspeed_zero2.yaml"),
         "--num_processes",
         str(processes),
         "--mixed_precision",

@@ -10,7 +10,7 @@ import subprocess
 
 import pytest
 import torch
-from helpers import BIN, ROOT, free_port
+from helpers import ROOT, accelerate_with_config, free_port
 from torch.utils.data import DataLoader
 
 from pico_dist.data.dataset import DataConfig, PICODataset
@@ -21,10 +21,7 @@ from pico_dist.models import PICO
 def machine(rank: int, port: int, batch, out) -> list[str]:
     """The Job's launch line (k8s/base/train-multinode.yaml) for one machine, on localhost, CPU processes."""
     return [
-        str(BIN / "accelerate"),
-        "launch",
-        "--config_file",
-        str(ROOT / "configs" / "accelerate" / "multi_node.yaml"),
+        *accelerate_with_config("multi_node.yaml"),
         "--num_machines",
         "2",
         "--machine_rank",
