@@ -7,7 +7,6 @@ the `train.py` smoke command, `accelerate launch` on a free port, running a comm
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
+from pico_dist.train.tracking import free_port  # noqa: F401 - the tests' ports, never one handed out twice
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -112,13 +112,6 @@ def write_organisers_layout(
 
 
 # ---------------------------------------------------------------------------------------------------- commands
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | None = None) -> list[str]:

@@ -90,3 +90,14 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     assert len(client.search_runs([exp.experiment_id])) == 1
     assert [m.step for m in client.get_metric_history(mlrun.info.run_id, "val/loss")] == [0, 1, 2]
     assert client.get_run(mlrun.info.run_id).data.tags["resumed_at_epoch"] == "2"
+
+
+def test_free_port_never_hands_out_a_port_twice(monkeypatch) -> None:
+    """The OS may offer a free port again while its first taker is still starting (the sweep's MLflow server and
+    its Ray dashboard collided so): `free_port` skips the ports it already handed out."""
+    from pico_dist.train import tracking
+
+    offered = iter([40001, 40001, 40001, 40002])
+    monkeypatch.setattr(tracking, "_HANDED_OUT", set())
+    monkeypatch.setattr(tracking, "_os_free_port", lambda: next(offered))
+    assert [tracking.free_port(), tracking.free_port()] == [40001, 40002]

@@ -33,6 +33,7 @@ from pico_dist.train.tracking import (
     browse_lines,
     check_tracking_uri,
     ensure_experiment,
+    free_port,
     resolve_tracking_uri,
 )
 
@@ -148,7 +149,7 @@ def init_ray(address: str | None, num_cpus: int | None) -> bool:
         # Always a new Ray, never one that `ray start` left on this machine; its actors (Ray Train's placement-group
         # cleaner among them) find its API server by RAY_API_SERVER_ADDRESS, not by /tmp/ray/ray_current_cluster,
         # which may name another (or a dead) cluster.
-        port = _free_port()
+        port = free_port()
         env = {"RAY_API_SERVER_ADDRESS": f"http://127.0.0.1:{port}"}
         ray.init(address="local", num_cpus=num_cpus, dashboard_port=port, runtime_env={"env_vars": env}, **kw)
     else:
@@ -165,14 +166,6 @@ def trial_resources(opts: SweepOptions, workers_per_trial: int) -> dict[str, flo
         return {"cpu": 0.5}
     gpus = opts.gpus_per_trial if torch.cuda.is_available() or opts.address else 0.0
     return {"cpu": opts.cpus_per_trial, "gpu": gpus}
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def _shutdown_ray() -> None:

@@ -309,7 +309,7 @@ class MlflowServer:
     ):
         self.root = Path(root).resolve()
         self.backend_store_uri = backend_store_uri or f"sqlite:///{self.root / 'mlflow.db'}"
-        self.port = port or _free_port()
+        self.port = port or free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         self.startup_timeout_s = startup_timeout_s
         self._proc: subprocess.Popen | None = None
@@ -381,7 +381,21 @@ class MlflowServer:
         self.stop()
 
 
-def _free_port() -> int:
+#: Ports `free_port` handed out in this process: each is free when handed out, but not yet bound by whoever asked.
+_HANDED_OUT: set[int] = set()
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 that this process has not handed out before. The OS may give the same free port
+    twice while its first taker is still starting up (a sweep's MLflow server and its Ray dashboard, asked for one
+    after the other, collided so: Ray failed with "already occupied")."""
+    while (port := _os_free_port()) in _HANDED_OUT:
+        pass
+    _HANDED_OUT.add(port)
+    return port
+
+
+def _os_free_port() -> int:
     import socket
 
     with socket.socket() as s:
