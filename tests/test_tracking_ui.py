@@ -23,6 +23,7 @@ from pico_dist.train.tracking import (
     ML_EXPERIMENT_KIND,
     MlflowServer,
     browse_lines,
+    retry_on_duplicate_key,
     run_url,
     runs_table_url,
     system_metrics_choice,
@@ -254,3 +255,57 @@ def test_a_sweeps_parent_run_is_named_tagged_and_linked(tmp_path, server) -> Non
     local = sweep_browse_lines(store, server, parent, "smoke-ablation-1")
     assert local[0].startswith(f"browse with: mlflow ui --backend-store-uri {store} --artifacts-destination ")
     assert local[1] == f"MLflow sweep: {run_url('http://127.0.0.1:5000', exp.experiment_id, parent)}"
+
+
+def test_a_duplicate_key_answer_is_retried_and_other_errors_are_not() -> None:
+    from mlflow.exceptions import MlflowException
+
+    answers = [MlflowException("UNIQUE constraint failed: datasets.name"), MlflowException("Duplicate entry 'x'")]
+
+    def racing() -> str:
+        if answers:
+            raise answers.pop(0)
+        return "linked"
+
+    assert retry_on_duplicate_key(racing, wait_s=0.0) == "linked" and not answers
+    calls = []
+
+    def broken() -> None:
+        calls.append(1)
+        raise MlflowException("RESOURCE_DOES_NOT_EXIST: run abc")
+
+    with pytest.raises(MlflowException, match="RESOURCE_DOES_NOT_EXIST"):
+        retry_on_duplicate_key(broken, wait_s=0.0)
+    assert len(calls) == 1
+
+
+def test_trials_logging_one_split_at_the_same_moment_all_get_it(server) -> None:
+    """Eight runs log the same dataset (name, digest) at once through a real server, as a sweep's trials do at
+    start-up: each run ends with the input, none with a duplicate-key error."""
+    import threading
+
+    from mlflow import MlflowClient
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+
+    client = MlflowClient(server)
+    exp = client.create_experiment("same-split-race")
+    runs = [client.create_run(exp).info.run_id for _ in range(8)]
+    dataset = Dataset(name="LND/TRAIN", digest="0123456789", source_type="local", source='{"uri": "/data"}')
+    barrier, errors = threading.Barrier(len(runs)), []
+
+    def log(run_id: str) -> None:
+        barrier.wait()
+        inputs = [DatasetInput(dataset, [InputTag("mlflow.data.context", "training")])]
+        try:
+            retry_on_duplicate_key(lambda: client.log_inputs(run_id, datasets=inputs))
+        except Exception as e:  # noqa: BLE001 - collected and asserted on below
+            errors.append(e)
+
+    threads = [threading.Thread(target=log, args=(r,)) for r in runs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    for run_id in runs:
+        assert [d.dataset.name for d in client.get_run(run_id).inputs.dataset_inputs] == ["LND/TRAIN"]

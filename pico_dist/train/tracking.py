@@ -36,6 +36,29 @@ ML_WORKFLOW_QUERY = {"workflowType": "machine_learning"}
 MLFLOW_UI_URL = "http://127.0.0.1:5000"
 
 
+# How the SQL stores behind a tracking server word a duplicate key: sqlite, PostgreSQL, MySQL.
+DUPLICATE_KEY_MARKERS = ("UNIQUE constraint failed", "duplicate key value", "Duplicate entry")
+
+
+def retry_on_duplicate_key(call: Callable[[], Any], attempts: int = 5, wait_s: float = 0.2) -> Any:
+    """``call()``, called again when the tracking server answers that a row it was inserting exists.
+
+    MLflow's store looks a dataset up, then inserts it when absent; two sweep trials logging the same split
+    (``LND/TRAIN``, same digest) at the same moment both miss it, and the later insert fails with a duplicate key
+    (seen in a smoke sweep: the trial died at start-up). Called again, the store finds the committed row and only
+    links it to the run. Other errors, and the last attempt's, propagate."""
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(attempts):
+        try:
+            return call()
+        except MlflowException as e:
+            if attempt == attempts - 1 or not any(m in str(e) for m in DUPLICATE_KEY_MARKERS):
+                raise
+            time.sleep(wait_s * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
 class TrackingUnavailable(RuntimeError):
     """The tracking server cannot be reached (raised before training starts)."""
 
@@ -265,7 +288,8 @@ class Tracker:
             warnings.simplefilter("ignore", UserWarning)
             src = resolve_dataset_source(str(Path(source).resolve()))
         dataset = MetaDataset(src, name=name, digest=digest)
-        self._mlflow.log_input(dataset, context=context, tags={k: str(v) for k, v in (tags or {}).items()})
+        input_tags = {k: str(v) for k, v in (tags or {}).items()}
+        retry_on_duplicate_key(lambda: self._mlflow.log_input(dataset, context=context, tags=input_tags))
 
     def log_image(self, image: np.ndarray, key: str, step: int) -> None:
         """An image (H,W,3) uint8 RGB under ``key`` at ``step`` (the run's Images tab, with a step slider)."""
