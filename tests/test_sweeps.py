@@ -16,7 +16,9 @@ import pytest
 import yaml
 from helpers import BIN, ROOT, free_port, run
 
+from pico_dist.io import atomic_link, atomic_write
 from pico_dist.sweep.space import ablation_space, loss_weight_space, parse_objective, trial_label
+from pico_dist.sweep.trial import BEST_IS_LAST, checkpoint_to_report, restore_checkpoint_folder
 from pico_dist.train.tracking import MlflowServer
 
 pytest.importorskip("ray")
@@ -43,6 +45,20 @@ def mlflow_uri(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------- unit
+
+
+def test_a_checkpoint_whose_best_is_its_last_reaches_tune_once_and_comes_back_whole(tmp_path) -> None:
+    ckpt = tmp_path / "trial" / "checkpoints"
+    atomic_write(ckpt / "last.pt", lambda f: f.write(b"epoch 3"))
+    atomic_write(ckpt / "best.pt", lambda f: f.write(b"epoch 1"))
+    assert checkpoint_to_report(ckpt) == ckpt  # two different files: sent as they are
+    atomic_link(ckpt / "last.pt", ckpt / "best.pt")  # epoch 3 improved
+    staged = checkpoint_to_report(ckpt)
+    assert staged != ckpt and sorted(p.name for p in staged.iterdir()) == [BEST_IS_LAST, "last.pt"]
+    restored = tmp_path / "other-node" / "checkpoints"
+    restore_checkpoint_folder(staged, restored)
+    assert sorted(p.name for p in restored.iterdir()) == ["best.pt", "last.pt"]
+    assert (restored / "best.pt").read_bytes() == (restored / "last.pt").read_bytes() == b"epoch 3"
 
 
 def test_ablation_space_is_the_grid_of_dotted_keys() -> None:

@@ -35,6 +35,8 @@ def test_single_process_run_writes_checkpoints_and_evaluation(synth_root, tmp_pa
     for name in ("last", "best"):
         ckpt = load_checkpoint(out / "checkpoints" / f"{name}.pt")  # weights_only=True
         assert {"model", "optimizer", "scheduler", "epoch", "rng", "config", "metric", "early_stopping"} <= set(ckpt)
+    best_is_last = load_checkpoint(out / "checkpoints" / "best.pt")["epoch"] == s["epochs_run"] - 1
+    assert best_is_last == os.path.samefile(out / "checkpoints" / "best.pt", out / "checkpoints" / "last.pt")
     assert (out / "config.yaml").is_file() and (out / "training_curves.png").stat().st_size > 0
     ev = out / "eval"
     for split in ("TEST", "TEST_OCC"):

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pico_dist.io import atomic_link
 from pico_dist.sweep.space import objective_value, overrides_of, trial_label
 
 #: The keys of an ablation-grid trial, whose run is named by the default `pico_dist.train.run_names.run_name`.
@@ -84,6 +85,23 @@ def trial_overrides(spec: TrialSpec, params: dict[str, Any], out_dir: Path, tria
     ]
 
 
+BEST_IS_LAST = "best_is_last"  # marker in a Tune checkpoint sent without best.pt, because best.pt was last.pt
+
+
+def checkpoint_to_report(ckpt_dir: Path) -> Path:
+    """The folder whose copy Tune keeps: ``ckpt_dir`` itself, or, when ``best.pt`` is ``last.pt`` (one file under
+    two names, `pico_dist.io.atomic_link`), ``<ckpt_dir>.report/``: hard links to all but ``best.pt`` and a
+    `BEST_IS_LAST` marker, so that Tune stores the weights once, not twice (Ray's copy does not keep links)."""
+    best, last = ckpt_dir / "best.pt", ckpt_dir / "last.pt"
+    if not (best.is_file() and last.is_file() and os.path.samefile(best, last)):
+        return ckpt_dir
+    staged = ckpt_dir.with_name(ckpt_dir.name + ".report")
+    shutil.rmtree(staged, ignore_errors=True)
+    shutil.copytree(ckpt_dir, staged, copy_function=os.link, ignore=shutil.ignore_patterns("best.pt", ".*"))
+    (staged / BEST_IS_LAST).write_text("best.pt is this checkpoint's last.pt\n")
+    return staged
+
+
 def _restore_tune_checkpoint(ckpt_dir: Path) -> bool:
     """Copy Tune's latest checkpoint of this trial into ``ckpt_dir`` when the folder has no ``last.pt`` (a retry on
     another node); True when one was restored."""
@@ -96,8 +114,17 @@ def _restore_tune_checkpoint(ckpt_dir: Path) -> bool:
         return False
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     with checkpoint.as_directory() as src:
-        shutil.copytree(src, ckpt_dir, dirs_exist_ok=True)
+        restore_checkpoint_folder(Path(src), ckpt_dir)
     return True
+
+
+def restore_checkpoint_folder(reported: Path, ckpt_dir: Path) -> None:
+    """Undo `checkpoint_to_report`: copy Tune's folder ``reported`` into ``ckpt_dir``, ``best.pt`` named again."""
+    shutil.copytree(reported, ckpt_dir, dirs_exist_ok=True)
+    marker = ckpt_dir / BEST_IS_LAST
+    if marker.is_file():
+        atomic_link(ckpt_dir / "last.pt", ckpt_dir / "best.pt")
+        marker.unlink()
 
 
 def _write_trial_json(out_dir: Path, trial_id: str, params: dict[str, Any], restored: bool) -> None:
@@ -162,7 +189,8 @@ def _train_and_report(
         if objective:
             metrics["objective"] = objective_value(objective, e.logs)
         due = checkpoint_every > 0 and ((e.epoch + 1) % checkpoint_every == 0 or e.stopping)
-        checkpoint = Checkpoint.from_directory(str(e.checkpoint_dir)) if due and e.is_main_process else None
+        reported = checkpoint_to_report(e.checkpoint_dir) if due and e.is_main_process else None
+        checkpoint = Checkpoint.from_directory(str(reported)) if reported else None
         report(metrics, checkpoint=checkpoint)
 
     start = time.perf_counter()

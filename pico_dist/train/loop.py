@@ -32,6 +32,7 @@ from pico_dist.data.photometric import photometric_generator, prepare_images
 from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
+from pico_dist.io import atomic_link
 from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
@@ -491,8 +492,8 @@ def _save_epoch(run: _Run, cfg: JobConfig, epoch: int, logs: dict[str, float], i
             acc, model_state, run.optimizer, run.scheduler, cfg, epoch, run.stopper, run.history, run.tracker.run_id
         )
         save_checkpoint(run.ckpt_dir / "last.pt", payload)
-        if improved:
-            save_checkpoint(run.ckpt_dir / "best.pt", payload)
+        if improved:  # the same payload: a second name, not a second copy (checkpoints are 10^8 bytes)
+            atomic_link(run.ckpt_dir / "last.pt", run.ckpt_dir / "best.pt")
         run.tracker.log_metrics(logs, step=epoch)
         (run.out_dir / "history.json").write_text(json.dumps(run.history, indent=1))
         stopper = run.stopper
