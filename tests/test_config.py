@@ -13,6 +13,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from pico_dist.choices import FieldValueError, check_choices, field_type, field_types, literal_values
+from pico_dist.data.augment import AugmentConfig
 from pico_dist.data.crop import CropConfig
 from pico_dist.losses import PRESETS
 from pico_dist.models.encoder import ENCODERS
@@ -117,6 +118,9 @@ def test_a_nested_key_of_each_section_overrides(override: str, key: str, value: 
     assert OmegaConf.select(OmegaConf.structured(cfg), key) == value
 
 
+SHARES = {"data.augment.occlusion_min", "data.augment.occlusion_max"}
+
+
 def _another_value(key: str, tp: Any) -> Any:
     """A valid value of type ``tp`` that differs from the default where the type allows one."""
     default = OmegaConf.select(OmegaConf.structured(JobConfig), key)
@@ -130,8 +134,8 @@ def _another_value(key: str, tp: Any) -> Any:
         return not default
     if base is int:
         return (default or 0) + 32  # data.image_size stays a multiple of 32
-    if base is float:
-        return (default or 0.0) + 0.5
+    if base is float:  # shares bounded to (0, 1), min <= max: halved instead
+        return default / 2 if key in SHARES else (default or 0.0) + 0.5
     assert base is str, (key, tp)
     return f"{default or ''}x"
 
@@ -246,14 +250,17 @@ def test_old_stored_configs_load_and_resolve_as_before(name: str) -> None:
     loss.pop("preset")
     loss["weights"] = cfg.loss.resolved_weights
     assert loss == resolved["loss_config"]
-    d = cfg.data
+    d, want = cfg.data, resolved["dataset_config"]
+    augment = dataclasses.asdict(d.augment)
+    added = {k: v for k, v in augment.items() if k not in want["augment"]}  # keys added since: at their defaults
+    assert added == {k: getattr(AugmentConfig(), k) for k in added}
     assert {
         "crop": {f.name: getattr(d, f.name) for f in dataclasses.fields(CropConfig)},
-        "augment": dataclasses.asdict(d.augment),
+        "augment": {k: augment[k] for k in want["augment"]},
         "pseudo_depth": dataclasses.asdict(d.pseudo_depth),
         "n_model_points": d.n_model_points,
         "model_points_seed": d.model_points_seed,
-    } == resolved["dataset_config"]
+    } == want
 
 
 def test_defaults_unchanged() -> None:
@@ -264,6 +271,7 @@ def test_defaults_unchanged() -> None:
         "data.model_points_seed",
         *(f"data.augment.{k}" for k in ("brightness", "contrast", "saturation", "hue", "noise_std")),
         "data.augment.blur_probability",
+        *(f"data.augment.{k}" for k in ("occlusion_probability", "occlusion_min", "occlusion_max")),
         *(f"data.pseudo_depth.{k}" for k in ("n_points", "fill_iterations", "support_kernel_px", "seed")),
         *(f"data.frame_cache.{k}" for k in ("enabled", "context")),
         "tracking.parent_run_id",

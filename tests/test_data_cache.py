@@ -244,12 +244,14 @@ def test_photometric_draws_follow_seed_epoch_and_rank() -> None:
 
 @pytest.mark.slow
 def test_training_runs_with_every_augmentation_on(synth_root, tmp_path) -> None:
-    """The loop applies the batched photometric part on the device; roll and jitter come from the cached regions."""
+    """The loop applies the batched photometric part on the device; roll, jitter and occluders come from the cached
+    regions."""
     overrides = [
         "data.augment.photometric=true",
         "data.augment.roll_deg=30",
         "data.augment.box_shift=0.1",
         "data.augment.box_scale=0.15",
+        "data.augment.occlusion_probability=0.5",
         "train.epochs=1",
         "data.max_frames=8",
         "eval.at_end=false",

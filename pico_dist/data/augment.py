@@ -6,6 +6,9 @@
 - Roll about the optical axis: the image is warped by the homography ``K Rz K⁻¹`` of a pure camera
   rotation, the pose becomes ``Rz [R|t]``, depth values are unchanged (Rz keeps z). Exact for any K. The Dataset
   composes it with the crop's map and warps the crop only.
+- Synthetic occluders over the crop (another instrument's shaft, or a tissue/blood blob) hiding a drawn fraction of
+  the joint's pixels: the pose is unchanged; the mask and depth targets lose the hidden pixels, as TEST_OCC's
+  masks hold only the visible joint (`occlude`).
 No flips: a mirrored image is not a rigid motion of the tool.
 """
 
@@ -34,10 +37,28 @@ class AugmentConfig:
     box_shift: float = 0.0  # max shift as a fraction of the box size
     box_scale: float = 0.0  # max relative change of the box size
     roll_deg: float = 0.0  # max roll about the optical axis, degrees
+    occlusion_probability: float = 0.0  # chance that a training crop gets a synthetic occluder (`occlude`)
+    occlusion_min: float = 0.2  # fraction of the joint's crop pixels it hides: uniform in [min, max]
+    occlusion_max: float = 0.6  # (TEST_OCC's occluders hide ~20-60 % of the joint)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.occlusion_probability <= 1.0:
+            raise ValueError(f"data.augment.occlusion_probability: {self.occlusion_probability} is not in [0, 1]")
+        if not 0.0 < self.occlusion_min <= self.occlusion_max < 1.0:
+            raise ValueError(
+                f"data.augment.occlusion_min/max: need 0 < min <= max < 1, got {self.occlusion_min}, "
+                f"{self.occlusion_max}"
+            )
 
     @property
     def any(self) -> bool:
-        return self.photometric or self.box_shift > 0 or self.box_scale > 0 or self.roll_deg > 0
+        return (
+            self.photometric
+            or self.box_shift > 0
+            or self.box_scale > 0
+            or self.roll_deg > 0
+            or self.occlusion_probability > 0
+        )
 
 
 def roll_about_optical_axis(
@@ -85,3 +106,66 @@ def photometric(rgb_crop: np.ndarray, cfg: AugmentConfig, rng: np.random.Generat
         noise = rng.normal(0.0, cfg.noise_std * 255.0, out.shape)
         out = np.clip(out.astype(np.float32) + noise, 0, 255).astype(np.uint8)
     return out
+
+
+def occluder_mask(joint_c: np.ndarray, rng: np.random.Generator, cover: float) -> tuple[np.ndarray, bool]:
+    """A synthetic occluder (S,S) bool over a crop whose joint pixels are ``joint_c`` (S,S) bool, and whether it is a
+    shaft: a straight band (another instrument's shaft, crossing the crop) or a blob (a tissue flap, blood), placed
+    and sized so that it hides about ``cover`` (0..1) of the joint's pixels (the nearest reachable fraction)."""
+    S = joint_c.shape[0]
+    ys, xs = np.nonzero(joint_c)
+    yy, xx = np.mgrid[0:S, 0:S].astype(np.float32)
+    if rng.random() < 0.5:  # a band at a random angle, 1-1.6x as wide as the share of the joint's extent across it
+        theta = rng.uniform(0.0, np.pi)
+        n = np.array([np.cos(theta), np.sin(theta)], dtype=np.float32)
+        d_joint = xs * n[0] + ys * n[1]
+        extent = float(d_joint.max() - d_joint.min()) + 1.0
+        width = max(3.0, rng.uniform(1.0, 1.6) * cover * extent)
+        # the band |d - c| < width/2 over the joint: choose the centre c with the wanted share of joint pixels
+        centres = np.quantile(d_joint, np.linspace(0.0, 1.0, 41))
+        shares = np.array([(np.abs(d_joint - c) < width / 2).mean() for c in centres])
+        c = centres[int(np.argmin(np.abs(shares - cover)))]
+        return np.abs(xx * n[0] + yy * n[1] - c) < width / 2, True
+    k = int(rng.integers(len(xs)))  # a lumpy disc about one joint pixel, its radius bisected to the share
+    cx, cy = float(xs[k]), float(ys[k])
+    phase, amp = rng.uniform(0, 2 * np.pi, 3), rng.uniform(0.0, 0.25, 3)
+    angle = np.arctan2(yy - cy, xx - cx)
+    lumps = 1.0 + sum(a * np.sin((i + 2) * angle + p) for i, (a, p) in enumerate(zip(amp, phase, strict=True)))
+    dist = np.hypot(xx - cx, yy - cy) / lumps
+    d_joint = dist[ys, xs]
+    r = float(np.quantile(d_joint, cover))
+    return dist <= r, False
+
+
+def occluder_texture(shape: tuple[int, int], rng: np.random.Generator, metallic: bool) -> np.ndarray:
+    """An occluder's colours (S,S,3) uint8: brushed grey metal shaded across the crop, or dark-red tissue/blood."""
+    S = shape[0]
+    if metallic:
+        base = rng.uniform(70, 200)
+        ramp = np.linspace(-1.0, 1.0, S, dtype=np.float32)
+        shade = base + rng.uniform(20, 60) * (ramp[None, :] if rng.random() < 0.5 else ramp[:, None])
+        rgb = np.repeat(np.broadcast_to(shade, (S, S))[..., None], 3, axis=2) + rng.normal(0, 6, (S, S, 3))
+    else:
+        colour = np.array([rng.uniform(110, 200), rng.uniform(20, 70), rng.uniform(20, 60)], dtype=np.float32)
+        rgb = colour[None, None, :] * rng.uniform(0.7, 1.1) + rng.normal(0, 10, (S, S, 3))
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+def occlude(
+    rgb_c: np.ndarray, mask_c: np.ndarray, depth_c: np.ndarray, rng: np.random.Generator, cfg: AugmentConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """With ``cfg.occlusion_probability``, paint a synthetic occluder over the crop: rgb (S,S,3) uint8, mask (S,S)
+    bool and depth (S,S) float32 mm come back with the hidden joint pixels removed from mask and depth (0 = none).
+    The pose is unchanged. A crop without joint pixels, or one the draw skips, is returned as it is."""
+    if cfg.occlusion_probability <= 0 or rng.random() >= cfg.occlusion_probability or not mask_c.any():
+        return rgb_c, mask_c, depth_c
+    cover = rng.uniform(cfg.occlusion_min, cfg.occlusion_max)
+    occ, shaft = occluder_mask(mask_c, rng, cover)
+    if occ[mask_c].all():  # never the whole joint: the targets would be empty
+        return rgb_c, mask_c, depth_c
+    texture = occluder_texture(mask_c.shape, rng, metallic=shaft)
+    rgb = rgb_c.copy()
+    rgb[occ] = texture[occ]
+    depth = depth_c.copy()
+    depth[occ] = 0.0
+    return rgb, mask_c & ~occ, depth
