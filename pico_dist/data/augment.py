@@ -21,6 +21,8 @@ import numpy as np
 import torch
 from torchvision.transforms import v2
 
+from pico_dist.choices import FieldValueError
+
 
 @dataclass(frozen=True)
 class AugmentConfig:
@@ -43,11 +45,10 @@ class AugmentConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.occlusion_probability <= 1.0:
-            raise ValueError(f"data.augment.occlusion_probability: {self.occlusion_probability} is not in [0, 1]")
+            raise FieldValueError("occlusion_probability", f"{self.occlusion_probability} is not in [0, 1]")
         if not 0.0 < self.occlusion_min <= self.occlusion_max < 1.0:
-            raise ValueError(
-                f"data.augment.occlusion_min/max: need 0 < min <= max < 1, got {self.occlusion_min}, "
-                f"{self.occlusion_max}"
+            raise FieldValueError(
+                "occlusion_min/max", f"need 0 < min <= max < 1, got {self.occlusion_min}, {self.occlusion_max}"
             )
 
     @property
@@ -113,8 +114,7 @@ def occluder_mask(joint_c: np.ndarray, rng: np.random.Generator, cover: float) -
     shaft: a straight band (another instrument's shaft, crossing the crop) or a blob (a tissue flap, blood), placed
     and sized so that it hides about ``cover`` (0..1) of the joint's pixels (the nearest reachable fraction)."""
     S = joint_c.shape[0]
-    ys, xs = np.nonzero(joint_c)
-    yy, xx = np.mgrid[0:S, 0:S].astype(np.float32)
+    ys, xs = (a.astype(np.float32) for a in np.nonzero(joint_c))
     if rng.random() < 0.5:  # a band at a random angle, 1-1.6x as wide as the share of the joint's extent across it
         theta = rng.uniform(0.0, np.pi)
         n = np.array([np.cos(theta), np.sin(theta)], dtype=np.float32)
@@ -125,29 +125,38 @@ def occluder_mask(joint_c: np.ndarray, rng: np.random.Generator, cover: float) -
         centres = np.quantile(d_joint, np.linspace(0.0, 1.0, 41))
         shares = np.array([(np.abs(d_joint - c) < width / 2).mean() for c in centres])
         c = centres[int(np.argmin(np.abs(shares - cover)))]
-        return np.abs(xx * n[0] + yy * n[1] - c) < width / 2, True
-    k = int(rng.integers(len(xs)))  # a lumpy disc about one joint pixel, its radius bisected to the share
+        axis = np.arange(S, dtype=np.float32)
+        return np.abs(axis[None, :] * n[0] + axis[:, None] * n[1] - c) < width / 2, True
+    k = int(rng.integers(len(xs)))  # a lumpy disc about one joint pixel, its radius the share's quantile
     cx, cy = float(xs[k]), float(ys[k])
     phase, amp = rng.uniform(0, 2 * np.pi, 3), rng.uniform(0.0, 0.25, 3)
-    angle = np.arctan2(yy - cy, xx - cx)
-    lumps = 1.0 + sum(a * np.sin((i + 2) * angle + p) for i, (a, p) in enumerate(zip(amp, phase, strict=True)))
-    dist = np.hypot(xx - cx, yy - cy) / lumps
-    d_joint = dist[ys, xs]
-    r = float(np.quantile(d_joint, cover))
-    return dist <= r, False
+
+    def lumpy_distance(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        angle = np.arctan2(y - cy, x - cx)
+        lumps = 1.0 + sum(a * np.sin((i + 2) * angle + p) for i, (a, p) in enumerate(zip(amp, phase, strict=True)))
+        return np.hypot(x - cx, y - cy) / lumps
+
+    r = float(np.quantile(lumpy_distance(xs, ys), cover))
+    reach = r * (1.0 + float(amp.sum()))  # the blob lies within this radius (lumps <= 1 + the amplitudes)
+    x0, y0 = max(0, int(np.floor(cx - reach))), max(0, int(np.floor(cy - reach)))
+    x1, y1 = min(S, int(np.ceil(cx + reach)) + 1), min(S, int(np.ceil(cy + reach)) + 1)
+    wy, wx = np.mgrid[y0:y1, x0:x1].astype(np.float32)  # only the window the blob can reach
+    occ = np.zeros((S, S), dtype=bool)
+    occ[y0:y1, x0:x1] = lumpy_distance(wx, wy) <= r
+    return occ, False
 
 
-def occluder_texture(shape: tuple[int, int], rng: np.random.Generator, metallic: bool) -> np.ndarray:
-    """An occluder's colours (S,S,3) uint8: brushed grey metal shaded across the crop, or dark-red tissue/blood."""
-    S = shape[0]
+def occluder_colours(ys: np.ndarray, xs: np.ndarray, size: int, rng: np.random.Generator, metallic: bool) -> np.ndarray:
+    """An occluder's colours (N,3) uint8 at its pixels (``ys``, ``xs``) of a crop ``size`` px wide: brushed grey
+    metal shaded across the crop, or dark-red tissue/blood."""
     if metallic:
-        base = rng.uniform(70, 200)
-        ramp = np.linspace(-1.0, 1.0, S, dtype=np.float32)
-        shade = base + rng.uniform(20, 60) * (ramp[None, :] if rng.random() < 0.5 else ramp[:, None])
-        rgb = np.repeat(np.broadcast_to(shade, (S, S))[..., None], 3, axis=2) + rng.normal(0, 6, (S, S, 3))
+        base, slope = rng.uniform(70, 200), rng.uniform(20, 60)
+        along = xs if rng.random() < 0.5 else ys
+        shade = base + slope * (2.0 * along / (size - 1) - 1.0)
+        rgb = shade[:, None] + rng.normal(0, 6, (len(ys), 3))
     else:
-        colour = np.array([rng.uniform(110, 200), rng.uniform(20, 70), rng.uniform(20, 60)], dtype=np.float32)
-        rgb = colour[None, None, :] * rng.uniform(0.7, 1.1) + rng.normal(0, 10, (S, S, 3))
+        colour = np.array([rng.uniform(110, 200), rng.uniform(20, 70), rng.uniform(20, 60)])
+        rgb = colour[None, :] * rng.uniform(0.7, 1.1) + rng.normal(0, 10, (len(ys), 3))
     return np.clip(rgb, 0, 255).astype(np.uint8)
 
 
@@ -163,9 +172,9 @@ def occlude(
     occ, shaft = occluder_mask(mask_c, rng, cover)
     if occ[mask_c].all():  # never the whole joint: the targets would be empty
         return rgb_c, mask_c, depth_c
-    texture = occluder_texture(mask_c.shape, rng, metallic=shaft)
+    ys, xs = np.nonzero(occ)
     rgb = rgb_c.copy()
-    rgb[occ] = texture[occ]
+    rgb[ys, xs] = occluder_colours(ys, xs, occ.shape[1], rng, metallic=shaft)
     depth = depth_c.copy()
     depth[occ] = 0.0
     return rgb, mask_c & ~occ, depth

@@ -257,8 +257,7 @@ class PICODataset(Dataset):
             else:
                 rgb_c, mask_c, depth_c = warp_crops(rgb, mask, depth, M, out)
                 rgb_c, mask_c, depth_c = clip_to_frame(rgb_c, mask_c, depth_c, box, region.frame_size)
-        if aug.occlusion_probability > 0:
-            rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)
+        rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)  # as it is unless drawn
         K_crop = crop_K(K, box, out)
         pose_t, K_t, box_t = torch.from_numpy(pose), torch.from_numpy(K), torch.from_numpy(box)
         c = self.config
