@@ -55,6 +55,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/sweep_overhead.py
 	$(BIN)/python benchmarks/detector_choice.py
 	$(BIN)/python benchmarks/latency.py
+	$(BIN)/python benchmarks/ort_spinning.py
+	$(BIN)/python benchmarks/frame_decoding.py
+	$(BIN)/python benchmarks/occlusion_augment.py
 
 clean:
 	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache

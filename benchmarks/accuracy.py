@@ -33,13 +33,13 @@ PRESETS = ("rt", "full")
 METRICS = ("trans_error_mm", "rot_error_deg", "rot_error_sym_deg", "add_10", "add_mean_mm")
 
 
-def train(data: Path, out: Path, preset: str, overrides: list[str]) -> tuple[dict, float]:
-    """Train ``preset`` with `CONFIG` on ``data`` into ``out``; (summary.json, wall seconds)."""
+def train(data: Path, out: Path, preset: str, overrides: list[str], config: Path = CONFIG) -> tuple[dict, float]:
+    """Train ``preset`` with ``config`` on ``data`` into ``out``; (summary.json, wall seconds)."""
     cmd = [
         sys.executable,
         str(ROOT / "train.py"),
         "--config",
-        str(CONFIG),
+        str(config),
         f"data.root={data}",
         f"loss.preset={preset}",
         f"train.output_dir={out}",
