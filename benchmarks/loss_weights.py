@@ -28,6 +28,7 @@ from pathlib import Path
 
 from ablation import BIN, CONFIG, ROOT, SWEEP_NAME, timed
 
+from pico_dist.cli import positive_int
 from pico_dist.reports.ablation import CI_METRICS, contrast_result
 from pico_dist.reports.verdict import METRIC_NAMES, difference
 from pico_dist.sweep.report import records_from_trials
@@ -136,8 +137,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__)
     parser.add_argument("--out", default=str(ROOT / "runs" / "ablation"), help="the folder make ablation wrote")
     parser.add_argument("--minutes", type=float, default=60.0, help="the search's wall-time budget")
-    parser.add_argument("--trials", type=int, default=None, help="search trials (default: as many as fit)")
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--trials", type=positive_int, default=None, help="search trials (default: as many as fit)")
+    parser.add_argument("--seeds", type=positive_int, default=3)
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--commit-results", action="store_true")
     args = parser.parse_args()
@@ -149,7 +150,7 @@ def main() -> int:
 
     epochs = load_config(CONFIG).train.epochs
     n, sizing = trials_that_fit(out, args.minutes, 2, epochs)
-    sizing["trials"] = n = args.trials or n
+    sizing["trials"] = n = args.trials if args.trials is not None else n
     shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
     env = {"MLFLOW_TRACKING_URI": f"sqlite:///{out / 'mlflow.db'}", "TQDM_DISABLE": "1"}
     parts_file = out / "loss_weights_parts.json"

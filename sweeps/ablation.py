@@ -7,8 +7,9 @@
     python sweeps/ablation.py --resume --name NAME --data ...              # continue an interrupted sweep
 
 Writes runs/sweeps/<name>/ (trials, Tune state, trials.json, ablation.md/.csv/.png) and one MLflow parent run
-with a child run per trial. Exits 0 when every trial finished, 1 when one failed or the sweep was interrupted
-(the last line says which). Run with --help for every option.
+with a child run per trial. Every trial's config and data are checked before Ray or MLflow start. Exit codes: 0
+every trial finished; 1 a trial failed or the sweep was interrupted (the last line says which and how many), or bad
+input; 2 a bad config or override; 3 the tracking server cannot be reached. Run with --help for every option.
 """
 
 from __future__ import annotations
@@ -21,17 +22,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # `ray submit` runs this file from a temporary folder
 
-from pico_dist.sweep.cli import add_common_arguments, options_from, prepare_smoke_data  # noqa: E402
+from pico_dist.cli import positive_int  # noqa: E402
+from pico_dist.sweep.cli import (  # noqa: E402
+    add_common_arguments,
+    options_from,
+    outcome,
+    prepare_smoke_data,
+    run_sweep_command,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pico_dist.errors import run_reporting_errors
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__)
     add_common_arguments(parser, default_name="ablation")
     parser.add_argument("--presets", nargs="+", default=None, help="default: the six of Table 2 and full-soft")
     parser.add_argument("--tools", nargs="+", default=None, help="default: LND MBF (smoke: LND)")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 3; smoke: 1)")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..N-1 (default 3; smoke: 1)")
     parser.add_argument(
         "--timings", default=None, help="a JSON file of {part: seconds} run before the grid, shown in the report"
     )
@@ -39,11 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("presets", "tools"):
         if any("=" in v for v in getattr(args, flag) or []):
             parser.error(f"--{flag} took a dotted override; put section.key=value overrides before --{flag}")
-    return run_reporting_errors(lambda: _run(args), debug=args.debug)
+    return run_sweep_command(lambda: _run(args), debug=args.debug)
 
 
 def _run(args: argparse.Namespace) -> int:
     from pico_dist.sweep.driver import run_sweep
+    from pico_dist.sweep.preflight import trial_configs
     from pico_dist.sweep.report import log_report, records_from_trials, write_report
     from pico_dist.sweep.space import ABLATION_PRESETS, ablation_space
 
@@ -51,6 +58,8 @@ def _run(args: argparse.Namespace) -> int:
     presets = args.presets or list(ABLATION_PRESETS)
     tools = args.tools or (["LND"] if args.smoke else ["LND", "MBF"])
     seeds = list(range(args.seeds if args.seeds is not None else (1 if args.smoke else 3)))
+    space = ablation_space(presets, tools, seeds)
+    trial_configs(opts.config, opts.overrides, opts.data_root, space)  # a bad config fails before any data is made
     if args.smoke:
         prepare_smoke_data(opts)
     opts.tags = {"grid": f"presets={','.join(presets)} tools={','.join(tools)} seeds={len(seeds)}"}
@@ -68,20 +77,18 @@ def _run(args: argparse.Namespace) -> int:
 
     result = run_sweep(
         opts,
-        ablation_space(presets, tools, seeds),
+        space,
         workers_per_trial=args.workers_per_trial,
         on_done=report,
     )
-    failed = [r for r in result.rows if r.error]
     unfinished = [r for r in result.rows if not r.error and r.status != "TERMINATED"]
     print(
-        f"sweep {opts.name}: {len(result.rows)} trials ({len(failed)} failed, {len(unfinished)} unfinished) in "
-        f"{result.wall_s:.0f} s; report {result.sweep_dir / 'ablation.md'}; MLflow parent run "
-        f"{result.parent_run_id}\n{result.browse}"
+        f"sweep {opts.name}: {len(result.rows)} trials in {result.wall_s:.0f} s; report "
+        f"{result.sweep_dir / 'ablation.md'}; MLflow parent run {result.parent_run_id}\n{result.browse}"
     )
-    if unfinished:
-        print(f"sweep {opts.name}: interrupted; continue it with --resume --name {opts.name}")
-    return 1 if failed or unfinished else 0
+    line, code = outcome(opts.name, result, interrupted=bool(unfinished))
+    print(line)
+    return code
 
 
 if __name__ == "__main__":

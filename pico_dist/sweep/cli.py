@@ -3,9 +3,33 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 
-from pico_dist.sweep.driver import SweepOptions
+from pico_dist.cli import non_negative_int, positive_int
+from pico_dist.errors import run_reporting_errors
+from pico_dist.sweep.driver import SweepOptions, SweepResult
+
+
+def _number(text: str, strict: bool) -> float:
+    """``text`` as a number > 0 (``strict``) or >= 0, else argparse's error (which names the option)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 if strict else value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number {'>' if strict else '>='} 0, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a number > 0."""
+    return _number(text, strict=True)
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a number >= 0."""
+    return _number(text, strict=False)
 
 
 def add_common_arguments(parser: argparse.ArgumentParser, default_name: str) -> None:
@@ -16,18 +40,28 @@ def add_common_arguments(parser: argparse.ArgumentParser, default_name: str) -> 
     parser.add_argument("--name", default=None, help=f"sweep name (default {default_name}; smoke-{default_name})")
     parser.add_argument("--out", default="runs/sweeps", help="where runs/sweeps/<name>/ goes")
     parser.add_argument("--address", default=None, help="Ray cluster: auto, host:port or ray://…; default local")
-    parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray (default all; smoke 2)")
-    parser.add_argument("--gpus-per-trial", type=float, default=1.0, help="GPUs per trial (ignored without GPUs)")
-    parser.add_argument("--cpus-per-trial", type=float, default=None, help="CPUs per trial (default 4; smoke 1)")
+    parser.add_argument(
+        "--num-cpus", type=positive_int, default=None, help="CPUs of a local Ray (default all; smoke 2)"
+    )
+    parser.add_argument(
+        "--gpus-per-trial", type=non_negative_float, default=1.0, help="GPUs per trial (ignored without GPUs)"
+    )
+    parser.add_argument(
+        "--cpus-per-trial", type=positive_float, default=None, help="CPUs per trial (default 4; smoke 1)"
+    )
     parser.add_argument(
         "--workers-per-trial",
-        type=int,
+        type=positive_int,
         default=None,
         help="Ray Train workers per trial (default: the GPUs per trial when more than one, else 1)",
     )
-    parser.add_argument("--max-concurrent", type=int, default=None, help="at most this many trials at once")
-    parser.add_argument("--max-failures", type=int, default=2, help="retries of a trial whose process dies")
-    parser.add_argument("--checkpoint-every", type=int, default=1, help="report a checkpoint to Tune every N epochs")
+    parser.add_argument("--max-concurrent", type=positive_int, default=None, help="at most this many trials at once")
+    parser.add_argument(
+        "--max-failures", type=non_negative_int, default=2, help="retries of a trial whose process dies"
+    )
+    parser.add_argument(
+        "--checkpoint-every", type=positive_int, default=1, help="report a checkpoint to Tune every N epochs"
+    )
     parser.add_argument("--resume", action="store_true", help="continue the interrupted sweep of this name")
     parser.add_argument("--retry-errored", action="store_true", help="with --resume: run errored trials again")
     parser.add_argument("--tracking-uri", default=None, help="MLflow server (default $MLFLOW_TRACKING_URI)")
@@ -87,3 +121,28 @@ def prepare_smoke_data(opts: SweepOptions, tool: str = "LND") -> str:
         generate_dataset(root, tools=(tool,), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, workers=2)
     opts.data_root = str(root)
     return opts.data_root
+
+
+def run_sweep_command(job: Callable[[], int], debug: bool) -> int:
+    """Run a sweep script's ``job`` the way ``train.py`` runs training: a bad config is ``config error: …`` (exit
+    2), an unreachable tracking server ``error: …`` (exit 3), other bad input ``error: …`` (exit 1), each one line
+    (the traceback only with ``--debug``)."""
+    from pico_dist.train.config import ConfigError
+    from pico_dist.train.tracking import TrackingUnavailable
+
+    return run_reporting_errors(job, debug, [(ConfigError, "config error", 2), (TrackingUnavailable, "error", 3)])
+
+
+def outcome(name: str, result: SweepResult, interrupted: bool) -> tuple[str, int]:
+    """The sweep's last line and exit code: 0 when every trial finished; 1 when any failed (the line counts them:
+    "all 6 trials failed" or "2 of 6 trials failed"; each trial's error is in trials.json), or, with
+    ``interrupted``, when trials are left to finish (the line says how to continue)."""
+    failed = [r for r in result.rows if r.error]
+    n = len(result.rows)
+    if failed:
+        which = f"all {n} trials failed" if len(failed) == n else f"{len(failed)} of {n} trials failed"
+        first = failed[0].error
+        return f"sweep {name}: {which} (first: {first}); errors in {result.sweep_dir / 'trials.json'}", 1
+    if interrupted:
+        return f"sweep {name}: interrupted; continue it with --resume --name {name}", 1
+    return f"sweep {name}: all {n} trials finished", 0

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pico_dist.sweep.preflight import check_trial_data, trial_configs
 from pico_dist.sweep.trial import TrialSpec, run_trial
 from pico_dist.train.run_names import sweep_run_name
 from pico_dist.train.tracking import (
@@ -247,9 +248,11 @@ def run_sweep(
     """Run (or resume) a sweep of `run_trial` over ``param_space``; returns every trial's outcome.
 
     ``tune_config_kw`` goes to `TuneConfig` (metric, mode, search_alg, scheduler, num_samples);
-    ``on_done`` (the report) runs before the parent run and the tracking server close.
+    ``on_done`` (the report) runs before the parent run and the tracking server close. Every trial's config and
+    data are checked first (`pico_dist.sweep.preflight`), before Ray or MLflow start.
     """
     start = time.perf_counter()
+    check_trial_data(trial_configs(opts.config, opts.overrides, opts.data_root, param_space))
     sweep_dir = opts.sweep_dir
     sweep_dir.mkdir(parents=True, exist_ok=True)
     state_file = sweep_dir / "sweep.json"
