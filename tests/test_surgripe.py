@@ -108,7 +108,7 @@ def test_organisers_opencv_config_with_3d_model_key(tmp_path) -> None:
     [
         ("cam: [unclosed\n", "not valid YAML"),
         ("%YAML:1.0\n---\ncam: [unclosed\n", r"not valid YAML \(cv2.FileStorage: .*; PyYAML: .*\)"),
-        ("%YAML:1.0\n---\ncam:\n   dist_coeff: null\n", "missing key cam.camera_matrix.data"),
+        ("%YAML:1.0\n---\ncam:\n   dist_coeff: null\n", "cam.camera_matrix: missing key"),
         ("cam:\n  camera_matrix:\n    data: [1, 2, 3]\n", "has 3 values, expected 9"),
         ("%YAML:1.0\n---\ncam:\n   camera_matrix:\n      data: [1, 2, 3]\n", "has 3 values, expected 9"),
     ],

@@ -6,6 +6,9 @@ smallest mean nearest-neighbour residual of joint.npy over rotations of at least
 and its symmetry group; the pose prior and occlusion profile a synthetic set was generated with
 (synth.json); and, where a split has its ``occlusion.csv`` (the synthetic sets), the distribution of the share of the
 joint hidden per frame (1 - visible mask pixels / pixels of the joint alone; the own shaft's share included).
+
+Every file is read by the validating reader (`pico_dist.data.surgripe`): a bad config.yaml (e.g. a zero focal
+length), pose or depth file is a one-line `DataError` naming it, never a ``nan`` in the table.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from pico_dist.data.model_symmetry import model_self_similarity, model_symmetry
 from pico_dist.data.pseudo_depth import PseudoDepthConfig, pseudo_depth
-from pico_dist.data.surgripe import DataError, SurgRIPESplit
+from pico_dist.data.surgripe import DataError, SurgRIPESplit, read_depth
 from pico_dist.data.validate import find_splits
 
 #: Per split of a synthetic set: ``frame,hidden_share,occluder`` (one row per frame, in index order).
@@ -57,15 +60,27 @@ def split_pseudo_depth_error(
     for i, f in enumerate(split.frames[:max_frames]):
         if f.depth is None:
             continue
-        exact = np.load(f.depth)
+        exact = read_depth(f.depth)
         H, W = exact.shape
         pd = pseudo_depth(split.model_points, split.pose(i), split.K, (W, H), params)
         errors.append(pseudo_depth_error(pd, exact))
     if not errors:
         raise FileNotFoundError(f"{split.dir}/depth: no exact depth files to compare with")
-    return PseudoDepthError(
-        *(float(np.nanmean([getattr(e, k) for e in errors])) for k in PseudoDepthError.__annotations__)
-    )
+    return PseudoDepthError(*(_nanmean([getattr(e, k) for e in errors]) for k in PseudoDepthError.__annotations__))
+
+
+def _nanmean(values: list[float]) -> float:
+    """Mean of the finite values; NaN (without numpy's empty-slice warning) when there is none."""
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def _depth_error_text(e: PseudoDepthError) -> tuple[str, str]:
+    """The table's pseudo-depth error (mm) and coverage cells; ``no overlap`` where no frame's pseudo-depth meets its
+    exact depth (the mean would be NaN)."""
+    if not np.isfinite(e.mean_abs_mm):
+        return "no overlap", f"{e.coverage:.1%}"
+    return f"{e.mean_abs_mm:.2f} (median {e.median_abs_mm:.2f})", f"{e.coverage:.1%}"
 
 
 def symmetry_lines(root: Path, tools: list[str]) -> list[str]:
@@ -170,8 +185,7 @@ def summarise(root: str | Path, max_frames_for_depth: int = 8, symmetry: bool = 
         areas = [int(split[i].mask.sum()) for i in range(min(len(split), 16))]
         err_txt, cov_txt = "-", "-"
         if split.frames[0].depth is not None:
-            e = split_pseudo_depth_error(split, max_frames=max_frames_for_depth)
-            err_txt, cov_txt = f"{e.mean_abs_mm:.2f} (median {e.median_abs_mm:.2f})", f"{e.coverage:.1%}"
+            err_txt, cov_txt = _depth_error_text(split_pseudo_depth_error(split, max_frames=max_frames_for_depth))
         lines.append(
             f"{tool:<6} {name:<9} {len(split):>6} {f'{z.min():.0f}-{z.max():.0f}':>15} "
             f"{int(np.median(areas)):>17} {err_txt:>22} {cov_txt:>9}"

@@ -5,7 +5,15 @@
 ```
 Images, masks and poses pair by natural sort of their listings. Poses are (3,4) [R|t], t in mm,
 ``x_cam = R x_model + t``. K is ``cam.camera_matrix.data`` (row-major) of config.yaml: plain YAML, or
-OpenCV ``%YAML:1.0`` with ``!!opencv-matrix`` nodes (read by ``cv2.FileStorage``).
+OpenCV ``%YAML:1.0`` with ``!!opencv-matrix`` nodes (read by ``cv2.FileStorage``), validated against the schema
+of `pico_dist.data.camera_config`.
+
+Every problem is a `DataError` of one line naming the file (and the key, where there is one) and what is wrong:
+a config.yaml that is not UTF-8, not YAML or of the wrong shape; a K with a zero, negative or non-finite focal length;
+a ``.npy`` file that is no ``.npy`` file or holds no numbers; a pose that is no rotation, behind the camera or whose
+translation is not in millimetres (`MIN_TRANSLATION_MM`, `MAX_TRANSLATION_MM`); an image whose size differs from the
+one K was calibrated for (only when config.yaml states it: ``cam.image_width``/``cam.image_height``; the organisers'
+files do not, and the check is then skipped).
 """
 
 from __future__ import annotations
@@ -19,12 +27,25 @@ import cv2
 import numpy as np
 import yaml
 from natsort import natsorted
+from pydantic import ValidationError
 
 from pico_dist.constants import OFFICIAL_DIAMETER_MM
+from pico_dist.data.camera_config import Camera, parse_camera, schema_problems
+from pico_dist.data.camera_config import check_K as check_K  # re-exported: check-data's principal-point check
 from pico_dist.data.model_symmetry import model_symmetry_group
 from pico_dist.geometry.so3 import ROTATION_ATOL, rotation_problems
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+#: Plausible norm of a pose's translation, mm. An endoscope sees the instrument at a few centimetres (SurgRIPE's
+#: wrist at about 50-150 mm, DESIGN §1); nothing closer than 5 mm to the lens is in focus and nothing beyond 1 m is
+#: inside a patient. A pose written in metres has a norm of about 0.05-0.2 (below the lower bound), one in
+#: micrometres 5e4 or more (above the upper bound).
+MIN_TRANSLATION_MM = 5.0
+MAX_TRANSLATION_MM = 1000.0
+
+#: The first bytes of every NumPy ``.npy`` file.
+NPY_MAGIC = b"\x93NUMPY"
 
 
 class DataError(ValueError):
@@ -106,30 +127,33 @@ _OpenCVYAMLLoader.add_constructor(
 )
 
 
-def _numbers(node: cv2.FileNode) -> list[float] | None:
-    """The numbers of a FileStorage sequence node, or None when it is not a sequence of numbers."""
-    if not node.isSeq():
-        return None
-    items = [node.at(i) for i in range(node.size())]
-    if not all(item.isReal() or item.isInt() for item in items):
-        return None
-    return [item.real() for item in items]
+#: Scalars that YAML reads as null but cv2.FileStorage as strings.
+_YAML_NULLS = ("~", "null", "Null", "NULL")
 
 
-def _matrix_values(node: cv2.FileNode) -> list[float] | None:
-    """Values of an ``!!opencv-matrix`` node (``.mat()``), a ``{data: [...]}`` map or a sequence; None if absent."""
-    if node.isNone():
-        return None
-    if node.isMap() and not node.getNode("dt").isNone():
-        mat = node.mat()
-        return None if mat is None else mat.reshape(-1).astype(np.float64).tolist()
+def _node_value(node: cv2.FileNode) -> object:
+    """A cv2.FileStorage node -> the value yaml.safe_load gives (mapping, list, number, string or None); an
+    ``!!opencv-matrix`` node -> ``{rows, cols, data}`` with its values row-major."""
     if node.isMap():
-        return _numbers(node.getNode("data"))
-    return _numbers(node)
+        mat = node.mat() if not node.getNode("dt").isNone() else None
+        if mat is not None:
+            rows, cols = (mat.shape[0], mat.shape[1] if mat.ndim > 1 else 1)
+            return {"rows": rows, "cols": cols, "data": mat.reshape(-1).astype(np.float64).tolist()}
+        return {key: _node_value(node.getNode(key)) for key in node.keys()}
+    if node.isSeq():
+        return [_node_value(node.at(i)) for i in range(node.size())]
+    if node.isInt():
+        return int(node.real())
+    if node.isReal():
+        return node.real()
+    if node.isString():
+        text = node.string()
+        return None if text in _YAML_NULLS else text
+    return None
 
 
-def _read_opencv_storage(path: Path) -> dict:
-    """An OpenCV ``%YAML`` file through ``cv2.FileStorage`` -> the same nested dict that yaml.safe_load gives.
+def _read_opencv_storage(path: Path) -> object:
+    """An OpenCV ``%YAML`` file through ``cv2.FileStorage`` -> the same nested value that yaml.safe_load gives.
 
     Raises ``cv2.error`` (or SystemError wrapping it) when OpenCV's parser rejects the file.
     """
@@ -137,24 +161,28 @@ def _read_opencv_storage(path: Path) -> dict:
     try:
         if not fs.isOpened():
             raise cv2.error(f"cv2.FileStorage cannot open {path}")
-        cam, dataset = fs.getNode("cam"), fs.getNode("dataset")
-        cfg: dict = {}
-        if cam.isMap():
-            K = _matrix_values(cam.getNode("camera_matrix"))
-            cfg["cam"] = {"camera_matrix": None if K is None else {"data": K}}
-            cfg["cam"]["dist_coeff"] = _matrix_values(cam.getNode("dist_coeff"))
-        if dataset.isMap() and dataset.getNode("3d_model").isString():
-            cfg["dataset"] = {"3d_model": dataset.getNode("3d_model").string()}
-        return cfg
+        return _node_value(fs.root())
     finally:
         fs.release()
 
 
-def _load_config_mapping(path: Path) -> dict:
-    """config.yaml -> nested dict. Plain YAML: yaml.safe_load. ``%YAML`` (OpenCV): cv2.FileStorage; a file OpenCV's
-    parser rejects (e.g. a key starting with a digit, such as ``3d_model``) is read by PyYAML without its OpenCV
-    directive line, ``!!opencv-matrix`` nodes as mappings."""
-    text = path.read_text()
+def _config_text(path: Path) -> str:
+    """config.yaml's text; DataError naming the file when it is not UTF-8."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise DataError(
+            f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}): config.yaml must be YAML"
+        ) from None
+
+
+def _load_config_mapping(path: Path) -> object:
+    """config.yaml -> nested dict (or whatever else its YAML holds, for the schema to reject). Plain YAML:
+    yaml.safe_load. ``%YAML`` (OpenCV): cv2.FileStorage; a file OpenCV's parser rejects (e.g. a key starting with a
+    digit, such as ``3d_model``) is read by PyYAML without its OpenCV directive line, ``!!opencv-matrix`` nodes as
+    mappings."""
+    text = _config_text(path)
     if not text.startswith("%YAML"):
         try:
             return yaml.safe_load(text)
@@ -198,50 +226,41 @@ def _first_line(e: BaseException) -> str:
     return lines[0] if lines else type(e).__name__
 
 
-def read_camera_config(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
-    """config.yaml -> (K (3,3) px, distortion coefficients or None, 3D model file name)."""
+def read_camera(path: Path) -> Camera:
+    """config.yaml -> `Camera` (K (3,3) px, distortion or None, 3D model file name, calibrated frame size (W, H) px
+    or None), validated by the schema of `pico_dist.data.camera_config`; a DataError
+    ``<path>: <dotted key>: <what is wrong>`` (every problem, ``; ``-joined) otherwise."""
     if not path.is_file():
         raise DataError(f"{path}: config.yaml is missing")
     cfg = _load_config_mapping(path)
+    if cfg is None:
+        raise DataError(f"{path}: config.yaml is empty (expected cam.camera_matrix.data, 9 numbers)")
     try:
-        data = cfg["cam"]["camera_matrix"]["data"]
-    except (KeyError, TypeError) as e:
-        raise DataError(f"{path}: missing key cam.camera_matrix.data") from e
-    try:
-        K = np.asarray(data, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise DataError(f"{path}: cam.camera_matrix.data must be 9 numbers, got {data!r}") from e
-    if K.size != 9:
-        raise DataError(f"{path}: cam.camera_matrix.data has {K.size} values, expected 9 (row-major 3x3)")
-    K = K.reshape(3, 3)
-    dist = (cfg.get("cam") or {}).get("dist_coeff")
-    if isinstance(dist, dict):
-        dist = dist.get("data")
-    dist_arr = None if dist is None else np.asarray(dist, dtype=np.float64).reshape(-1)
-    model = ((cfg.get("dataset") or {}).get("3d_model")) or "joint.npy"
-    return K, dist_arr, str(model)
+        return parse_camera(cfg, path)
+    except ValidationError as e:
+        raise DataError(f"{path}: " + "; ".join(schema_problems(e))) from None
 
 
-def check_K(K: np.ndarray, image_size: tuple[int, int] | None = None) -> list[str]:
-    """Problems with intrinsics K (3,3): positive focal lengths, zero skew row, last row [0,0,1], centre in image."""
-    problems = []
-    if not np.all(np.isfinite(K)):
-        return ["K has non-finite values"]
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        problems.append(f"K focal lengths must be positive, got fx={K[0, 0]} fy={K[1, 1]}")
-    if not np.allclose(K[2], [0, 0, 1]) or abs(K[1, 0]) > 1e-9:
-        problems.append(f"K is not an upper-triangular camera matrix with last row [0,0,1]: {K.tolist()}")
-    if image_size is not None:
-        W, H = image_size
-        if not (0 <= K[0, 2] <= W and 0 <= K[1, 2] <= H):
-            problems.append(f"K principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {W}x{H} image")
-    return problems
+def read_camera_config(path: Path) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """config.yaml -> (K (3,3) px, distortion coefficients or None, 3D model file name); see `read_camera`."""
+    camera = read_camera(path)
+    return camera.K, camera.dist_coeff, camera.model_file
+
+
+def image_size_problem(image: Path | str, size: tuple[int, int], camera: Camera) -> str | None:
+    """``<image>: image size WxH differs from ...`` when ``size`` (W, H) px is not the size the camera's K was
+    calibrated for; None when it is, or when its config.yaml states no size (the check is then skipped)."""
+    if camera.image_size is None or tuple(size) == camera.image_size:
+        return None
+    (W, H), (w, h) = size, camera.image_size
+    return f"{image}: image size {W}x{H} differs from the {w}x{h} K was calibrated for ({camera.source})"
 
 
 def check_pose(pose: np.ndarray, atol: float = ROTATION_ATOL) -> list[str]:
-    """Problems with a pose: shape (3,4), finite, R in SO(3), z > 0.
+    """Problems with a pose: shape (3,4), finite, R in SO(3), z > 0, translation norm in mm range.
 
-    R is checked by `pico_dist.geometry.so3.rotation_problems`: ``max|RᵀR − I| < atol`` and ``det R > 0``.
+    R is checked by `pico_dist.geometry.so3.rotation_problems`: ``max|RᵀR − I| < atol`` and ``det R > 0``; the
+    translation's norm must lie in [`MIN_TRANSLATION_MM`, `MAX_TRANSLATION_MM`] (a pose in metres does not).
     """
     if pose.shape != (3, 4):
         return [f"pose has shape {pose.shape}, expected (3, 4) [R|t]"]
@@ -250,19 +269,69 @@ def check_pose(pose: np.ndarray, atol: float = ROTATION_ATOL) -> list[str]:
     problems = rotation_problems(pose[:, :3], atol)
     if pose[2, 3] <= 0:
         problems.append(f"translation z = {pose[2, 3]:.3f} mm is not in front of the camera")
+    problems.extend(translation_problems(pose[:, 3]))
     return problems
 
 
-def read_pose(path: Path) -> np.ndarray:
-    """pose/<i>.npy -> (3,4) float64, validated; raises DataError naming the file."""
+def translation_problems(t: np.ndarray) -> list[str]:
+    """A problem when the norm of t (3,) mm lies outside [`MIN_TRANSLATION_MM`, `MAX_TRANSLATION_MM`]."""
+    norm = float(np.linalg.norm(t))
+    if MIN_TRANSLATION_MM <= norm <= MAX_TRANSLATION_MM:
+        return []
+    hint = "is the pose in metres?" if norm < MIN_TRANSLATION_MM else "is the pose in micrometres, or not [R|t]?"
+    return [
+        f"translation norm {norm:.3g} mm is outside [{MIN_TRANSLATION_MM:g}, {MAX_TRANSLATION_MM:g}] mm: {hint} "
+        "SurgRIPE poses are in mm"
+    ]
+
+
+def load_npy(path: Path, what: str) -> np.ndarray:
+    """A ``.npy`` file of numbers (integer or float) -> the array as stored; a DataError naming the file when it
+    cannot be read, is not a ``.npy`` file (e.g. text) or holds strings, booleans or objects. ``what``: what the file
+    should hold, for the message."""
     try:
-        pose = np.load(path, allow_pickle=False).astype(np.float64)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is a data error
-        raise DataError(f"{path}: cannot read pose ({e})") from e
+        with path.open("rb") as f:
+            head = f.read(len(NPY_MAGIC))
+    except OSError as e:
+        raise DataError(f"{path}: cannot read {what} ({e.strerror or e})") from None
+    if head != NPY_MAGIC:
+        raise DataError(f"{path}: not a NumPy .npy file ({what} expected; it starts with {head!r})")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise DataError(f"{path}: cannot read {what} ({_first_line(e)})") from None
+    if arr.dtype.kind not in "iuf":
+        raise DataError(f"{path}: {what} holds {_dtype_kind(arr.dtype)} (dtype {arr.dtype}), expected numbers")
+    return arr
+
+
+def _dtype_kind(dtype: np.dtype) -> str:
+    """What a non-numeric dtype holds, in words."""
+    kinds = {"U": "strings", "S": "bytes", "b": "booleans", "O": "objects", "c": "complex numbers", "V": "records"}
+    return kinds.get(dtype.kind, f"{dtype.kind!r} values")
+
+
+def read_pose(path: Path) -> np.ndarray:
+    """pose/<i>.npy -> (3,4) float64 [R|t], t in mm, validated (`check_pose`); raises DataError naming the file."""
+    pose = load_npy(path, "pose").astype(np.float64)
     problems = check_pose(pose)
     if problems:
         raise DataError(f"{path}: " + "; ".join(problems))
     return pose
+
+
+def read_depth(path: Path, image_size: tuple[int, int] | None = None) -> np.ndarray:
+    """depth/<i>.npy -> (H,W) float32 mm, 0 = no depth; DataError naming the file unless it is a finite,
+    non-negative (H,W) array (of the image's size (W, H) px when given)."""
+    depth = load_npy(path, "depth (H,W) mm").astype(np.float32)
+    if depth.ndim != 2 or depth.size == 0:
+        raise DataError(f"{path}: depth has shape {depth.shape}, expected (H, W)")
+    if image_size is not None and depth.shape[::-1] != tuple(image_size):
+        W, H = image_size
+        raise DataError(f"{path}: depth size {depth.shape[1]}x{depth.shape[0]} differs from the image's {W}x{H}")
+    if not np.all(np.isfinite(depth)) or depth.min() < 0:
+        raise DataError(f"{path}: depth must be finite and >= 0 mm (0 = no depth)")
+    return depth
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -287,7 +356,7 @@ def read_model_points(path: Path) -> np.ndarray:
     """joint.npy -> (N,3) float64 model points, mm."""
     if not path.is_file():
         raise DataError(f"{path}: 3D model (joint.npy) is missing")
-    pts = np.load(path, allow_pickle=False).astype(np.float64)
+    pts = load_npy(path, "model points (N,3) mm").astype(np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0 or not np.all(np.isfinite(pts)):
         raise DataError(f"{path}: expected finite (N,3) model points, got shape {pts.shape}")
     return pts
@@ -311,7 +380,8 @@ class SurgRIPESplit:
         if not self.dir.is_dir():
             found = sorted(p.name for p in self.dir.parent.iterdir() if p.is_dir()) if self.dir.parent.is_dir() else []
             raise DataError(f"{self.dir}: split folder does not exist (found: {', '.join(found) or 'nothing'})")
-        self.K, self.dist_coeff, self.model_file = read_camera_config(self.dir / "config.yaml")
+        self.camera = read_camera(self.dir / "config.yaml")
+        self.K, self.dist_coeff, self.model_file = self.camera.K, self.camera.dist_coeff, self.camera.model_file
         self.load_depth = load_depth
         self.frames = list_frames(self.dir)
         suffixes = frame_suffixes(self.frames)
@@ -354,13 +424,17 @@ class SurgRIPESplit:
             raise IndexError(i)
         f = self.frames[i]
         rgb, mask = read_rgb(f.image), read_mask(f.mask)
+        size = (rgb.shape[1], rgb.shape[0])
+        wrong_size = image_size_problem(f.image, size, self.camera)
+        if wrong_size:
+            raise DataError(wrong_size)
         if mask.shape != rgb.shape[:2]:
             raise DataError(f"{f.mask}: mask size {mask.shape[::-1]} differs from image size {rgb.shape[1::-1]}")
         depth = None
         if self.load_depth:
             if f.depth is None:
                 raise DataError(f"{self.dir / 'depth'}: no depth file for frame {f.name!r}")
-            depth = np.load(f.depth, allow_pickle=False).astype(np.float32)
+            depth = read_depth(f.depth, size)
         return Sample(rgb=rgb, mask=mask, pose=read_pose(f.pose), K=self.K, name=f.name, depth_mm=depth)
 
     def __repr__(self) -> str:

@@ -1,7 +1,11 @@
 """Frames for `pico-dist infer`: the images of a folder (natural sort, as SurgRIPE pairs them) or a video's frames.
 
 A frame that cannot be read is a `Frame` with ``error`` set (the caller reports it by name and goes on), never an
-exception; a missing folder, a folder without images or a video that cannot be opened is one clear error.
+exception; a missing folder, a folder without images or a video that cannot be opened is one clear error. Given the
+`Camera` whose K decodes the poses (``--camera``'s config.yaml), a frame whose size differs from the one K was
+calibrated for is a `DataError` naming the image (or the video and frame), its size and the calibrated size: every
+pose of it would be wrong. A config.yaml that states no size (``cam.image_width``/``cam.image_height``; the
+organisers' files do not) skips the check, and so does ``camera=None``.
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 from natsort import natsorted
+
+from pico_dist.data.surgripe import Camera, DataError, image_size_problem
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -41,8 +47,17 @@ def image_files(folder: str | Path) -> list[Path]:
     return files
 
 
-def read_frame(path: Path) -> Frame:
-    """One image file -> a Frame (RGB), or a Frame with the reason it cannot be read."""
+def check_frame_size(where: Path | str, rgb: np.ndarray, camera: Camera | None) -> None:
+    """DataError ``<where>: image size WxH differs from the wxh K was calibrated for (<config.yaml>)`` when the frame
+    rgb (H,W,3) is not of the size K of ``camera`` was calibrated for; nothing when it is or no size is known."""
+    problem = None if camera is None else image_size_problem(where, (rgb.shape[1], rgb.shape[0]), camera)
+    if problem:
+        raise DataError(problem)
+
+
+def read_frame(path: Path, camera: Camera | None = None) -> Frame:
+    """One image file -> a Frame (RGB), or a Frame with the reason it cannot be read; DataError when its size is not
+    the one ``camera``'s K was calibrated for (`check_frame_size`)."""
     try:
         img = cv2.imread(str(path), cv2.IMREAD_COLOR if _IMREAD_RGB is None else _IMREAD_RGB)
     except cv2.error as e:  # pragma: no cover - OpenCV returns None for most bad files
@@ -51,18 +66,21 @@ def read_frame(path: Path) -> Frame:
         why = "cannot be decoded as an image"
     if img is None:
         return Frame(path.stem, None, f"{path}: {why}")
+    check_frame_size(path, img, camera)
     return Frame(path.stem, img if _IMREAD_RGB is not None else cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
 
 
-def image_frames(files: list[Path], prefetch: int = 8, workers: int = 2) -> Iterator[Frame]:
+def image_frames(
+    files: list[Path], prefetch: int = 8, workers: int = 2, camera: Camera | None = None
+) -> Iterator[Frame]:
     """Frames of ``files`` in order, decoded by ``workers`` threads up to ``prefetch`` frames ahead of the consumer
-    (PNG decoding releases the GIL, so it overlaps the networks)."""
+    (PNG decoding releases the GIL, so it overlaps the networks); each checked against ``camera`` (`read_frame`)."""
     with ThreadPoolExecutor(workers) as pool:
-        pending = [pool.submit(read_frame, f) for f in files[:prefetch]]
+        pending = [pool.submit(read_frame, f, camera) for f in files[:prefetch]]
         for i in range(len(files)):
             frame = pending[i].result()
             if i + prefetch < len(files):
-                pending.append(pool.submit(read_frame, files[i + prefetch]))
+                pending.append(pool.submit(read_frame, files[i + prefetch], camera))
             pending[i] = None  # type: ignore[call-overload]  # release the frame once consumed
             yield frame
 
@@ -79,13 +97,17 @@ def open_video(path: str | Path) -> tuple[cv2.VideoCapture, float, int]:
     return cap, float(fps), int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
 
 
-def video_frames(cap: cv2.VideoCapture) -> Iterator[Frame]:
-    """The frames of an open video, named by index (0, 1, ...)."""
-    i = 0
-    while True:
-        ok, bgr = cap.read()
-        if not ok:
-            break
-        yield Frame(str(i), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-        i += 1
-    cap.release()
+def video_frames(cap: cv2.VideoCapture, camera: Camera | None = None, video: Path | str = "video") -> Iterator[Frame]:
+    """The frames of an open video, named by index (0, 1, ...); each checked against ``camera`` (`check_frame_size`,
+    naming ``<video> frame <i>``); the capture is released at the end, or when a frame is refused."""
+    try:
+        i = 0
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            check_frame_size(f"{video} frame {i}", bgr, camera)
+            yield Frame(str(i), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+            i += 1
+    finally:
+        cap.release()

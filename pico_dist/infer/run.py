@@ -123,7 +123,9 @@ def infer_images(runtime: PoseRuntime, folder: str | Path, out_dir: str | Path, 
     files = image_files(folder)[: opts.max_frames]
     out_dir = Path(out_dir)
     report = InferReport(str(out_dir), str(runtime.pose_file))
-    run_frames(runtime, image_frames(files), pose_sink(runtime, out_dir, opts.draw), report, opts)
+    run_frames(
+        runtime, image_frames(files, camera=runtime.camera), pose_sink(runtime, out_dir, opts.draw), report, opts
+    )
     return _finish(report, out_dir)
 
 
@@ -135,7 +137,7 @@ def infer_video(runtime: PoseRuntime, path: str | Path, out_dir: str | Path, opt
     out_video = out_dir / f"{Path(path).stem}_pose.mp4"
     writer = cv2.VideoWriter(str(out_video), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H)) if opts.draw else None
     report = InferReport(str(out_dir), str(runtime.pose_file), video=str(out_video) if writer else None)
-    frames = video_frames(cap)
+    frames = video_frames(cap, runtime.camera, path)
     if opts.max_frames is not None:
         frames = (f for i, f in zip(range(opts.max_frames), frames))  # noqa: B905 - stop at max_frames
     try:

@@ -5,6 +5,12 @@ detector, takes the most confident candidate (the paper: "the detection with the
 builds the crop as training did (box + margin, squared when the model was trained so, resized to ``image_size``),
 runs the pose graph and decodes its outputs with `pico_dist.geometry.pose_encoding.predicted_pose` — the same
 function training and evaluation use — in float64. A frame without a detection is cropped whole (and flagged).
+
+Frame size: the exported ``model.json`` records K but not the frame size it was calibrated for, so the model's own
+camera checks no size. `PoseRuntime.use_camera` (``pico-dist infer --camera config.yaml``) replaces K by the file's and,
+when the file states the size (``cam.image_width``/``cam.image_height``), `PoseRuntime.estimate` refuses frames of
+another size with a `DataError` (pass the same ``camera`` to `pico_dist.infer.frames.image_frames` to have the message
+name the image file); a file that states no size skips the check.
 """
 
 from __future__ import annotations
@@ -17,9 +23,11 @@ import numpy as np
 import torch
 
 from pico_dist.data.crop import crop_rgb
+from pico_dist.data.surgripe import Camera, read_camera
 from pico_dist.detect.boxes import best_candidate, candidates_from_prob, expand_box, full_frame_box
 from pico_dist.detect.model import detector_input
 from pico_dist.geometry.pose_encoding import crop_frame, predicted_pose
+from pico_dist.infer.frames import check_frame_size
 from pico_dist.infer.session import ort_session, run_pose
 from pico_dist.infer.spec import ModelSpec, read_spec
 
@@ -63,6 +71,20 @@ class PoseRuntime:
         self.detector_session = ort_session(self.model_dir / self.spec.detector.file, threads, providers)
         self.model_points = np.load(self.model_dir / self.spec.model_points_file)
         self.K = self.spec.K_array
+        self.camera: Camera | None = None  # the config.yaml K came from (use_camera); None: the exported K
+
+    def use_camera(self, config: str | Path) -> Camera:
+        """Decode poses with the K of a SurgRIPE config.yaml (validated, `pico_dist.data.surgripe.read_camera`); frames
+        must then have the size (W, H) px that K was calibrated for, when the file states one."""
+        self.camera = read_camera(Path(config))
+        self.K = self.camera.K
+        return self.camera
+
+    def check_frame_sizes(self, rgbs: Sequence[np.ndarray], names: Sequence[str] | None = None) -> None:
+        """DataError when a frame (H,W,3) is not of the size the camera's K was calibrated for (`use_camera`); a frame
+        is named by ``names`` (e.g. its image file), else by its index in the batch."""
+        for i, rgb in enumerate(rgbs):
+            check_frame_size(names[i] if names is not None else f"frame {i} of the batch", rgb, self.camera)
 
     def detect(self, rgbs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray | None, float, int]]:
         """Per frame (RGB (H,W,3) uint8): (crop box (4,), detected tight box or None, confidence, candidates)."""
@@ -96,10 +118,16 @@ class PoseRuntime:
         crop = crop_frame(K_t, box_t, (s.image_size, s.image_size), s.scale_invariant_z, s.allocentric)
         return predicted_pose(out, crop).numpy()
 
-    def estimate(self, rgbs: Sequence[np.ndarray], K: np.ndarray | None = None) -> list[Estimate]:
-        """Detector, crop, pose graph and decoding for a batch of frames (RGB (H,W,3) uint8, any sizes)."""
+    def estimate(
+        self, rgbs: Sequence[np.ndarray], K: np.ndarray | None = None, names: Sequence[str] | None = None
+    ) -> list[Estimate]:
+        """Detector, crop, pose graph and decoding for a batch of frames (RGB (H,W,3) uint8). With the runtime's K
+        (``K`` None) every frame must have the size it was calibrated for, when known (`check_frame_sizes`, naming
+        the frames by ``names``); with another ``K`` frames of any size are taken."""
         if not rgbs:
             return []
+        if K is None:
+            self.check_frame_sizes(rgbs, names)
         detections = self.detect(rgbs)
         boxes = [d[0] for d in detections]
         P = self.poses(self.crops(rgbs, boxes), boxes, K)
