@@ -18,17 +18,18 @@ $(STAMP): pyproject.toml
 
 # The main job on built-in synthetic data: data set -> checks -> crop detector (few epochs) -> training -> evaluation
 # with the detector's boxes (the paper's protocol; mask boxes beside it) -> MLflow, then the real-time path: the best
-# demo run exported to ONNX (+INT8) with the detector and registered, infer on TEST frames.
+# demo run exported to ONNX (+INT8) with the detector and registered, infer on TEST frames. Run again, it replaces its
+# own run and export (--overwrite: train.py and export refuse a folder holding earlier results otherwise).
 demo: $(STAMP) $(DEMO)/.complete
 	$(BIN)/pico-dist check-data $(DEMO)
 	$(BIN)/pico-dist data-summary $(DEMO)
 	$(BIN)/pico-dist train-detector --data $(DEMO) --out runs/demo/detector --epochs 16 --threads 1
 	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
 	  $(BIN)/accelerate launch --num_processes 1 --num_machines 1 --mixed_precision no --dynamo_backend no \
-	  train.py --config configs/demo.yaml data.root=$(DEMO) eval.detector=runs/demo/detector
+	  train.py --config configs/demo.yaml --overwrite data.root=$(DEMO) eval.detector=runs/demo/detector
 	MLFLOW_TRACKING_URI=$${MLFLOW_TRACKING_URI:-sqlite:///$(CURDIR)/mlflow.db} \
 	  $(BIN)/pico-dist export --experiment pico-demo --metric val/loss --mode min \
-	  --detector runs/demo/detector --int8 --out runs/demo/export
+	  --detector runs/demo/detector --int8 --out runs/demo/export --overwrite
 	$(BIN)/pico-dist infer --model runs/demo/export --images $(DEMO)/LND/TEST/image --max-frames 8 --out runs/demo/infer
 	@echo "Results: runs/demo/eval/results.md; poses and drawings: runs/demo/infer; browse the run: $(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db"
 

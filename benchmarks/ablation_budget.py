@@ -57,6 +57,7 @@ def probe(
         f"data.max_frames={frames}",
         f"train.epochs={epochs}",
         f"train.output_dir={out}",
+        "--overwrite",  # a rerun replaces this script's own earlier run
         f"data.cache_dir={out.parent / 'cache'}",
         "eval.splits=[TEST]",
         "eval.box_source=mask",

@@ -43,6 +43,7 @@ def train(data: Path, out: Path, preset: str, overrides: list[str], config: Path
         f"data.root={data}",
         f"loss.preset={preset}",
         f"train.output_dir={out}",
+        "--overwrite",  # a rerun replaces this script's own earlier run
         f"data.cache_dir={out.parent / 'cache'}",
         "tracking.enabled=false",
         *overrides,

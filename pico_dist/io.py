@@ -72,6 +72,13 @@ def refuse_non_empty(target: str | Path, what: str, overwrite: bool) -> Path:
     return target
 
 
+def _umask() -> int:
+    """This process's umask (read by setting it, then restoring it)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def staged_folder(target: str | Path, what: str, overwrite: bool = False) -> Iterator[Path]:
     """Write a whole folder or nothing: yields a new sibling ``.<name>.partial-<id>/`` (holding `INCOMPLETE_MARKER`)
@@ -82,6 +89,7 @@ def staged_folder(target: str | Path, what: str, overwrite: bool = False) -> Ite
     target = refuse_non_empty(target, what, overwrite).absolute()
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.partial-"))
+    staging.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700; the folder it becomes is an ordinary one
     (staging / INCOMPLETE_MARKER).write_text(f"{what} was still writing this folder (or was stopped doing so)\n")
     try:
         yield staging

@@ -138,6 +138,13 @@ def test_the_best_sweep_child_is_exported_logged_and_registered(
 
 def test_export_errors_are_one_line(tmp_path, capsys) -> None:
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    assert main(["export", "--experiment", "nothing-here", "--tracking-uri", uri]) == 3  # no store: none is made
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: tracking URI {uri} (--tracking-uri): no MLflow store there")
+    assert not (tmp_path / "mlflow.db").exists()
+    from mlflow import MlflowClient
+
+    MlflowClient(uri).search_experiments()  # an empty store
     assert main(["export", "--experiment", "nothing-here", "--tracking-uri", uri]) == 1
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after MLflow's own log lines creating the database
     assert err.startswith("error: experiment 'nothing-here' does not exist at sqlite:") and err.endswith(

@@ -4,6 +4,10 @@
 on TEST frames (an error when beyond `PARITY_TOLERANCE`), optionally INT8 (``pose_int8.onnx``, calibrated on TRAIN
 crops, its accuracy change on TEST), the detector (``detector.onnx``), the model points and ``model.json``.
 ``export_run`` takes the checkpoint from an MLflow run and logs the result back to it, registered with an alias.
+
+The folder is written whole or not at all (`pico_dist.io.staged_folder`): a non-empty folder the export did not
+create is refused before anything is loaded, unless ``overwrite``; a failed or interrupted export (parity beyond the
+tolerance, a killed process) leaves the old folder, or nothing, where it was.
 """
 
 from __future__ import annotations
@@ -22,11 +26,15 @@ from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.export.onnx_graph import PoseGraph, export_onnx, export_pose
 from pico_dist.export.parity import ParityReport, check_parity
 from pico_dist.export.quantize import Int8Report, calibration_crops, int8_accuracy, quantize_pose
-from pico_dist.export.runs import ChosenRun, log_export, run_checkpoint
+from pico_dist.export.runs import ChosenRun, log_export, run_checkpoint, tagged_checkpoint
 from pico_dist.infer.session import ort_session
 from pico_dist.infer.spec import DetectorSpec, ModelSpec, write_spec
+from pico_dist.io import refuse_non_empty, staged_folder
 from pico_dist.train.config import JobConfig
 from pico_dist.train.evaluate import load_trained_model
+
+#: What the export is called in `refuse_non_empty`'s message.
+EXPORT = "pico-dist export"
 
 MODEL_POINTS = 2048  # model points kept for drawing the projected model
 
@@ -157,46 +165,91 @@ def run_int8(cfg: JobConfig, root: str, model_dir: Path, opts: ExportOptions, fp
     return report
 
 
-def export_checkpoint(checkpoint: str | Path, model_dir: str | Path, opts: ExportOptions) -> ExportReport:
+def refuse_out(model_dir: str | Path, overwrite: bool, inputs: dict[str, str | Path | None] | None = None) -> Path:
+    """`refuse_non_empty` for the export's folder, and never a folder holding one of ``inputs`` (name -> path: the
+    checkpoint, the detector, the data), which ``overwrite`` would delete with it. Returns the folder."""
+    model_dir = refuse_non_empty(model_dir, EXPORT, overwrite)
+    here = model_dir.resolve()
+    for what, path in (inputs or {}).items():
+        if path is not None and Path(path).resolve().is_relative_to(here) and model_dir.is_dir():
+            raise FileExistsError(
+                f"{model_dir}: holds the {what} ({path}), which the export would replace with the folder; "
+                "export to another --out"
+            )
+    return model_dir
+
+
+def check_inputs(cfg: JobConfig, root: str, opts: ExportOptions) -> None:
+    """The splits the export reads (TEST for parity and the model points; with INT8, the calibration's TRAIN split
+    and ``opts.int8_split``) and the detector, before any graph is written."""
+    needed = ["TEST"] + ([cfg.data.train_split, opts.int8_split] if opts.int8 else [])
+    for split in dict.fromkeys(needed):
+        SurgRIPESplit(root, cfg.data.tool, split)
+    if opts.detector:
+        from pico_dist.detect.detector import load_detector
+
+        load_detector(opts.detector)
+
+
+def export_checkpoint(
+    checkpoint: str | Path,
+    model_dir: str | Path,
+    opts: ExportOptions,
+    overwrite: bool = False,
+    run_id: str | None = None,
+) -> ExportReport:
     """The real-time folder of a checkpoint (no MLflow): graphs, parity (ParityError beyond tolerance), INT8,
-    detector, model points and ``model.json``."""
+    detector, model points and ``model.json`` (naming ``run_id``, when given). A non-empty ``model_dir`` is refused
+    first unless ``overwrite``; the folder is written whole or not at all (`staged_folder`)."""
+    model_dir = refuse_out(model_dir, overwrite, {"checkpoint": checkpoint, "detector": opts.detector})
     model, cfg, _ = load_trained_model(checkpoint)
     root = opts.data_root or cfg.data.root
-    model_dir = Path(model_dir)
-    model_dir.mkdir(parents=True, exist_ok=True)
-    export_pose(model, model_dir / "pose.onnx", cfg.data.image_size)
-    session = ort_session(model_dir / "pose.onnx", opts.threads)
-    parity = check_parity(model, session, eval_dataset(cfg, root, "TEST", opts.parity_frames), progress=opts.progress)
-    (model_dir / "parity.json").write_text(json.dumps(parity.as_dict(), indent=2))
-    if parity.failures:
-        raise ParityError(f"{model_dir / 'pose.onnx'}: differs from PyTorch: {'; '.join(parity.failures)}")
-    int8 = run_int8(cfg, root, model_dir, opts, session) if opts.int8 else None
-    detector = export_detector(opts.detector, model_dir) if opts.detector else None
-    test = SurgRIPESplit(root, cfg.data.tool, "TEST")
-    write_model_points(test, model_dir / "model_points.npy")
-    spec = replace(model_spec(cfg, test, opts.int8, detector), checkpoint=str(Path(checkpoint).resolve()))
-    write_spec(spec, model_dir)
+    refuse_out(model_dir, overwrite, {"data": root})
+    check_inputs(cfg, root, opts)
+    with staged_folder(model_dir, EXPORT, overwrite) as staging:
+        export_pose(model, staging / "pose.onnx", cfg.data.image_size)
+        session = ort_session(staging / "pose.onnx", opts.threads)
+        test_crops = eval_dataset(cfg, root, "TEST", opts.parity_frames)
+        parity = check_parity(model, session, test_crops, progress=opts.progress)
+        (staging / "parity.json").write_text(json.dumps(parity.as_dict(), indent=2))
+        if parity.failures:
+            raise ParityError(
+                f"{model_dir / 'pose.onnx'}: differs from PyTorch: {'; '.join(parity.failures)} (nothing written)"
+            )
+        int8 = run_int8(cfg, root, staging, opts, session) if opts.int8 else None
+        detector = export_detector(opts.detector, staging) if opts.detector else None
+        test = SurgRIPESplit(root, cfg.data.tool, "TEST")
+        write_model_points(test, staging / "model_points.npy")
+        spec = model_spec(cfg, test, opts.int8, detector)
+        spec = replace(spec, checkpoint=str(Path(checkpoint).resolve()), run_id=run_id)
+        write_spec(spec, staging)
     return ExportReport(model_dir, spec, parity, int8)
 
 
-def default_model_dir(checkpoint: Path, download_dir: str, run_id: str) -> Path:
-    """``<run dir>/export`` beside a local checkpoint (``<run dir>/checkpoints/best.pt``); ``runs/export/<run id>``
-    for a downloaded one."""
-    if checkpoint.resolve().is_relative_to(Path(download_dir).resolve()):
+def default_model_dir(local_checkpoint: Path | None, run_id: str) -> Path:
+    """``<run dir>/export`` beside a checkpoint on this machine (``<run dir>/checkpoints/best.pt``);
+    ``runs/export/<run id>`` for one to download."""
+    if local_checkpoint is None:
         return Path("runs") / "export" / run_id
-    return checkpoint.resolve().parent.parent / "export"
+    return local_checkpoint.resolve().parent.parent / "export"
 
 
-def export_run(tracking_uri: str, chosen: ChosenRun, model_dir: str | Path | None, opts: ExportOptions) -> ExportReport:
+def export_run(
+    tracking_uri: str,
+    chosen: ChosenRun,
+    model_dir: str | Path | None,
+    opts: ExportOptions,
+    overwrite: bool = False,
+) -> ExportReport:
     """Export the best checkpoint of MLflow run ``chosen`` (default folder: `default_model_dir`) and log it back:
-    artifacts, metrics, the ONNX flavour, the registered model and its alias."""
+    artifacts, metrics, the ONNX flavour, the registered model and its alias. The folder is refused (non-empty,
+    without ``overwrite``) before the checkpoint is downloaded."""
+    local = tagged_checkpoint(tracking_uri, chosen.run_id)
+    model_dir = refuse_out(model_dir or default_model_dir(local, chosen.run_id), overwrite, {"checkpoint": local})
     with tempfile.TemporaryDirectory() as tmp:
-        checkpoint = run_checkpoint(tracking_uri, chosen.run_id, tmp)
-        model_dir = model_dir or default_model_dir(checkpoint, tmp, chosen.run_id)
-        report = export_checkpoint(checkpoint, model_dir, opts)
+        checkpoint = local or run_checkpoint(tracking_uri, chosen.run_id, tmp)
+        report = export_checkpoint(checkpoint, model_dir, opts, overwrite, chosen.run_id)
     report.run = chosen
-    report.spec = replace(report.spec, run_id=chosen.run_id)
-    write_spec(report.spec, report.model_dir)
     files = {"pose": report.model_dir / "pose.onnx"}
     if report.int8 is not None:
         files["pose_int8"] = report.model_dir / "pose_int8.onnx"

@@ -75,6 +75,12 @@ def has_checkpoint(client, run) -> bool:
     return any(f.path == CHECKPOINT_ARTIFACT for f in client.list_artifacts(run.info.run_id, "checkpoints"))
 
 
+def tagged_checkpoint(tracking_uri: str, run_id: str) -> Path | None:
+    """The file of the run's ``best_checkpoint`` tag when it exists on this machine (None: download the artifact)."""
+    tag = _client(tracking_uri).get_run(run_id).data.tags.get("best_checkpoint")
+    return Path(tag) if tag and Path(tag).is_file() else None
+
+
 def run_checkpoint(tracking_uri: str, run_id: str, download_dir: str | Path) -> Path:
     """The run's best checkpoint: the ``best_checkpoint`` tag's file when it exists, else the artifact, downloaded
     into ``download_dir``."""
