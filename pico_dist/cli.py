@@ -1,7 +1,9 @@
 """`pico-dist` command line: thin wrappers over the library.
 
-Errors are one line, ``error: <file or argument>: <what is wrong>``, with a non-zero exit code; ``--debug``
-(before or after the subcommand) or ``PICO_DEBUG=1`` shows the traceback (`pico_dist.errors`).
+Errors are one line, ``error: <file or argument>: <what is wrong>``, with a non-zero exit code (1 bad input, a
+malformed or unsupported tracking URI included; 2 a usage error; 3 an MLflow tracking store that cannot be used:
+unreachable in 5 s, or absent); ``--debug`` (before or after the subcommand) or ``PICO_DEBUG=1`` shows the
+traceback (`pico_dist.errors`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from pico_dist.constants import TOOLS
-from pico_dist.errors import debug_requested, run_reporting_errors
+from pico_dist.errors import (
+    TRACKING_EXIT_CODE,
+    TrackingUnavailable,
+    TrackingUriError,
+    debug_requested,
+    run_reporting_errors,
+)
 
 
 def non_negative_int(text: str) -> int:
@@ -88,9 +96,12 @@ def _evaluate(args: argparse.Namespace) -> int:
             args.batch_size,
         )  # fmt: skip
     else:
+        from pico_dist.train.evaluate import check_device
+
         if args.precision != "auto":
             raise ValueError("--precision goes with --model (an exported folder); a checkpoint runs in PyTorch")
         device = args.device or ("cuda" if __import__("torch").cuda.is_available() else "cpu")
+        check_device(device, "--device")
         out = args.out or str(Path(args.checkpoint).resolve().parent.parent / "eval")
         report = evaluate_checkpoint(  # --detector alone: its boxes are the headline; else the stored config's
             args.checkpoint, args.data, args.tool, args.splits, out, device=device, box_source=args.box_source,
@@ -99,11 +110,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     print(report.markdown)
     print(f"\nwrote predictions, tables, per-frame errors and the error-decomposition plot to {out}")
     if report.mlflow_run_id:  # where the checkpoint's training run is, to compare it with others
-        from pico_dist.train.tracking import resolve_tracking_uri, run_browse_lines
-
-        for line in run_browse_lines(resolve_tracking_uri(report.tracking_uri), report.mlflow_run_id, "training run"):
-            print(line)
+        _print_run_links(report.tracking_uri, report.mlflow_run_id)
     return 0
+
+
+def _print_run_links(configured_uri: str | None, run_id: str) -> None:
+    """The links to a checkpoint's training run; a tracking store that cannot be used (5 s at most) is one warning
+    line, not an error: the evaluation is done."""
+    from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri, run_browse_lines, tracking_uri_source
+
+    uri = resolve_tracking_uri(configured_uri)
+    try:
+        check_tracking_uri(uri, source=tracking_uri_source(configured_uri, "the checkpoint's tracking.tracking_uri"))
+    except (TrackingUnavailable, TrackingUriError) as e:
+        print(f"warning: no link to the training run {run_id}: {e}", file=sys.stderr)
+        return
+    for line in run_browse_lines(uri, run_id, "training run"):
+        print(line)
 
 
 def _train_detector(args: argparse.Namespace) -> int:
@@ -118,28 +141,38 @@ def _train_detector(args: argparse.Namespace) -> int:
         input_width=args.input_width, input_height=args.input_height, width=args.width, epochs=args.epochs,
         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
     )  # fmt: skip
-    report = train_detector(args.data, args.tool, args.out, config, tuple(args.splits))
+    splits = tuple(args.splits) if args.splits is not None else None  # None: TEST and TEST_OCC, those present
+    report = train_detector(args.data, args.tool, args.out, config, splits)
     print(report.table())
     print(f"wrote {report.path} ({report.train_s:.0f} s of training on {report.train_frames} TRAIN frames)")
     return 0
 
 
 def _export(args: argparse.Namespace) -> int:
+    from pico_dist.io import refuse_non_empty
+    from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
+
+    # What can be refused is refused first, in seconds: a folder it may not write, a tracking URI it cannot use (exit
+    # 1) or a store that does not answer within 5 s, not minutes of MLflow's retries, or is not there (exit 3).
+    out = args.out or (Path(args.checkpoint).resolve().parent.parent / "export" if args.checkpoint else None)
+    if out is not None:
+        refuse_non_empty(out, "pico-dist export", args.overwrite)
+    if not args.checkpoint:
+        uri = resolve_tracking_uri(args.tracking_uri)
+        check_tracking_uri(uri, source=tracking_uri_source(args.tracking_uri, "--tracking-uri"), must_exist=True)
+
     from pico_dist.export.pipeline import ExportOptions, export_checkpoint, export_run
     from pico_dist.export.runs import best_run, named_run
-    from pico_dist.train.tracking import resolve_tracking_uri
 
     opts = ExportOptions(
         args.data, args.detector, args.int8, args.parity_frames, args.calibration_frames, args.int8_split,
         args.model_name, args.alias,
     )  # fmt: skip
     if args.checkpoint:
-        out = args.out or Path(args.checkpoint).resolve().parent.parent / "export"
-        report = export_checkpoint(args.checkpoint, out, opts)
+        report = export_checkpoint(args.checkpoint, out, opts, args.overwrite)
     else:
-        uri = resolve_tracking_uri(args.tracking_uri)
         chosen = named_run(uri, args.run_id) if args.run_id else best_run(uri, args.experiment, args.metric, args.mode)
-        report = export_run(uri, chosen, args.out, opts)
+        report = export_run(uri, chosen, args.out, opts, args.overwrite)
     print("\n".join(report.summary_lines()))
     if report.int8 is not None and report.int8.exceeded:
         print(f"warning: INT8 accuracy change beyond the bound: {'; '.join(report.int8.exceeded)}", file=sys.stderr)
@@ -152,9 +185,7 @@ def _infer(args: argparse.Namespace) -> int:
 
     runtime = PoseRuntime(args.model, args.precision, args.threads)
     if args.camera:
-        from pico_dist.data.surgripe import read_camera_config
-
-        runtime.K = read_camera_config(Path(args.camera))[0]
+        runtime.use_camera(args.camera)  # its K, and frames of another size than K's calibration are refused
     opts = InferOptions(args.batch_size, args.max_frames, not args.no_draw)
     run = infer_images if args.images else infer_video
     report = run(runtime, args.images or args.video, args.out, opts)
@@ -184,7 +215,10 @@ def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=positive_int, default=8, help="channels of the first layer")
     p.add_argument("--input-width", type=positive_int, default=256, help="frames resized to this (multiple of 16)")
     p.add_argument("--input-height", type=positive_int, default=144)
-    p.add_argument("--splits", nargs="*", default=["TEST", "TEST_OCC"], help="splits to report the IoU on")
+    p.add_argument(
+        "--splits", nargs="*", default=None, help="splits to report the IoU on, each must exist (default: TEST and "
+        "TEST_OCC, those present)"
+    )  # fmt: skip
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's, one a core)")
     p.set_defaults(func=_train_detector)
@@ -197,7 +231,10 @@ def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default="val/loss", help="with --experiment: the metric that ranks the runs")
     p.add_argument("--mode", choices=["min", "max"], default="min", help="with --experiment: lower or higher is better")
     p.add_argument("--tracking-uri", default=None, help="MLflow (default $MLFLOW_TRACKING_URI, else ./mlflow.db)")
-    p.add_argument("--out", default=None, help="output folder (default <run>/export)")
+    p.add_argument("--out", default=None, help="output folder (default <run>/export); written whole or not at all")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace --out when it is not empty (by default export refuses)"
+    )
     p.add_argument("--data", default=None, help="data for parity, calibration and INT8 checks (default: the run's)")
     p.add_argument("--detector", default=None, help="a detector.pt (pico-dist train-detector) to export beside")
     p.add_argument("--int8", action="store_true", help="add a static-quantised INT8 graph, calibrated on TRAIN crops")
@@ -279,7 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tool", default="LND")
     p.add_argument("--splits", nargs="+", default=["TEST", "TEST_OCC"])
     p.add_argument("--out", default=None, help="output folder (default: <run>/eval, or <model>/eval)")
-    p.add_argument("--device", default=None, help="with --checkpoint: cpu | cuda (default: cuda when available)")
+    p.add_argument(
+        "--device", default=None, help="with --checkpoint: cpu | cuda | cuda:<index> (default: cuda when available)"
+    )
     p.add_argument("--detector", default=None, help="with --checkpoint: crop with this detector.pt's boxes")
     p.add_argument(
         "--box-source",
@@ -304,9 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one subcommand; bad input is one ``error: …`` line on stderr and exit code 1 (argparse's own: 2)."""
+    """Run one subcommand; bad input is one ``error: …`` line on stderr and exit code 1 (argparse's own: 2; a
+    tracking store that cannot be used: 3)."""
     args = build_parser().parse_args(argv)
-    return run_reporting_errors(lambda: args.func(args), debug_requested(args.debug))
+    handlers = [(TrackingUnavailable, "error", TRACKING_EXIT_CODE)]
+    return run_reporting_errors(lambda: args.func(args), debug_requested(args.debug), handlers)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,11 @@ error is one rank's own or torchrun stopped the main process before it printed.
 Expected errors are those of bad input or environment: `OSError` (missing files, no network), `ValueError`
 (``DataError``, ``ConfigError``, ``CheckpointError`` and the library's argument checks) and `KeyError`. Anything
 else is a bug and keeps its traceback.
+
+Exit codes: 1 bad input (a malformed or unsupported tracking URI included: `TrackingUriError`); 2 a usage error
+(argparse) or, for ``train.py`` and the sweep scripts, a config error (``config error: …``); 3 the MLflow tracking
+store that a valid URI names cannot be used (`TrackingUnavailable`: a server or database that does not answer within
+5 s, a sqlite folder that is not writable, a store that does not exist where runs are read), checked before any work.
 """
 
 from __future__ import annotations
@@ -22,6 +27,21 @@ import traceback
 from collections.abc import Callable, Sequence
 
 DEBUG_ENV = "PICO_DEBUG"
+
+#: The exit code of `TrackingUnavailable`.
+TRACKING_EXIT_CODE = 3
+
+
+class TrackingUnavailable(RuntimeError):
+    """The MLflow tracking store a valid URI names cannot be used: its server or database does not answer, its sqlite
+    folder is not writable, or it does not exist where runs are read (raised before any work; exit code
+    `TRACKING_EXIT_CODE`)."""
+
+
+class TrackingUriError(ValueError):
+    """A tracking URI that cannot name a store here: an unsupported scheme (MLflow 3's file store included), a relative
+    sqlite path, a malformed URI. Bad input: exit code 1."""
+
 
 #: Exception types that are reported in one line (after the caller's own handlers).
 USER_ERRORS: tuple[type[BaseException], ...] = (OSError, ValueError, KeyError)

@@ -182,7 +182,9 @@ def test_a_bad_choice_names_the_key_and_the_allowed_values(key: str, allowed: tu
 def test_the_lr_schedule_message() -> None:
     with pytest.raises(ConfigError) as e:
         load_config(None, ["train.lr_schedule=foo"])
-    assert str(e.value) == "train.lr_schedule: 'foo' is not one of ['none', 'cosine', 'step']"
+    assert str(e.value) == (
+        "train.lr_schedule: 'foo' is not one of ['none', 'cosine', 'step'] (override train.lr_schedule=foo)"
+    )
     with pytest.raises(ConfigError, match=r"^loss\.preset: 'x' is not one of \['rt', 'rt\+seg'"):
         load_config(None, ["loss.preset=x"])  # in a YAML file as on the command line
     with pytest.raises(ConfigError, match=r"^data\.augment\.bogus: Key 'bogus' not in 'AugmentConfig'"):

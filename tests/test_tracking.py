@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 from helpers import free_port, run, smoke_command
 
+from pico_dist.errors import TrackingUriError
 from pico_dist.losses import PRESETS
-from pico_dist.train.tracking import MlflowServer, TrackingUnavailable, check_tracking_uri, resolve_tracking_uri
+from pico_dist.train.tracking import MlflowServer, check_tracking_uri, resolve_tracking_uri
 
 
 @pytest.fixture
@@ -28,10 +29,12 @@ def test_default_uri_is_an_absolute_sqlite_file(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example.invalid:5000")
     assert resolve_tracking_uri() == "http://example.invalid:5000"
     assert resolve_tracking_uri("sqlite:////x/y.db") == "sqlite:////x/y.db"
-    with pytest.raises(TrackingUnavailable, match="file store"):
+    with pytest.raises(TrackingUriError, match="file store"):  # bad input (exit 1), not an unreachable store
         check_tracking_uri("file:///tmp/mlruns")
-    with pytest.raises(TrackingUnavailable, match="absolute"):
+    with pytest.raises(TrackingUriError, match="absolute"):
         check_tracking_uri("sqlite:///rel/mlflow.db")
+    with pytest.raises(TrackingUriError, match=r"unsupported scheme 'foo'; use sqlite:///<absolute path>, http\(s\)"):
+        check_tracking_uri("foo://bar")
 
 
 def test_unreachable_server_fails_before_training(synth_root, tmp_path) -> None:

@@ -9,6 +9,7 @@ confident candidate's tight box against the ground-truth mask's tight box (0 for
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -124,27 +125,43 @@ def iou_summary(ious: np.ndarray, counts: np.ndarray) -> dict[str, float]:
     }
 
 
+#: The splits the IoU is reported on by default (those of them that exist).
+DEFAULT_SPLITS = ("TEST", "TEST_OCC")
+
+
 def train_detector(
     root: str | Path,
     tool: str,
     out_dir: str | Path,
     config: DetectorConfig = DetectorConfig(),
-    splits: tuple[str, ...] = ("TEST", "TEST_OCC"),
+    splits: tuple[str, ...] | None = None,
     progress: bool = True,
 ) -> DetectorReport:
-    """Train on TRAIN (less its validation share), report the IoU on the validation frames and on ``splits`` (those
-    present), write ``out_dir/detector.pt`` and ``out_dir/detector.json``."""
+    """Train on TRAIN (less its validation share), report the IoU on the validation frames and on ``splits``, write
+    ``out_dir/detector.pt`` and ``out_dir/detector.json``. Every split named in ``splits`` must exist (a DataError
+    naming its folder and the splits there, before training); None: those of `DEFAULT_SPLITS` that exist. A TRAIN
+    split too small to leave a validation frame trains on all of it, with a warning line on stderr."""
     train_split = SurgRIPESplit(root, tool, "TRAIN")
+    if splits is None:
+        splits = tuple(name for name in DEFAULT_SPLITS if (Path(root) / tool / name).is_dir())
+    test_splits = {name: SurgRIPESplit(root, tool, name) for name in dict.fromkeys(splits)}
     train_idx, val_idx = train_val_split(len(train_split), config.val_fraction, config.seed)
+    if not val_idx and config.val_fraction > 0:
+        n = len(train_split)
+        print(
+            f"warning: {train_split.dir}: {n} TRAIN frame{'s' * (n != 1)}, no validation frame at val_fraction "
+            f"{config.val_fraction}: the detector trains on {'it' if n == 1 else 'all of them'} and reports no "
+            "TRAIN (val) IoU",
+            file=sys.stderr,
+        )
     size = config.input_size
     start = time.perf_counter()
     net = fit(load_frames(train_split, size, train_idx, progress), config, progress)
     train_s = time.perf_counter() - start
     detector = Detector(net, config)
     sets = {"TRAIN (val)": (train_split, val_idx)} if val_idx else {}
-    for name in splits:
-        if (Path(root) / tool / name).is_dir():
-            sets[name] = (SurgRIPESplit(root, tool, name), None)
+    for name, split in test_splits.items():
+        sets[name] = (split, None)
     iou = {k: iou_summary(*frame_ious(detector, load_frames(s, size, idx, progress))) for k, (s, idx) in sets.items()}
     out_dir = Path(out_dir)
     report = DetectorReport(out_dir / "detector.pt", config, len(train_idx), train_s, iou)

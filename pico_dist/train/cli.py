@@ -34,22 +34,31 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"YAML config: configs/paper.yaml, demo.yaml, smoke.yaml (default: {default_config_path()})",
     )
     parser.add_argument("--debug", action="store_true", help="show the Python traceback of an error (or PICO_DEBUG=1)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="with train.resume=none: start a new run in a train.output_dir that holds a previous one, replacing its "
+        "checkpoints, config, history and evaluation (by default train.py refuses)",
+    )
     parser.add_argument("overrides", nargs="*", help="section.key=value")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse the command line, load the config and train; exit codes: 0 done, 1 bad input, 2 config error,
-    3 tracking server unreachable."""
+    """Parse the command line, load the config and train; exit codes: 0 done, 1 bad input (an unsupported tracking
+    URI included), 2 config error (or a usage error), 3 the tracking server (or database) does not answer, or its
+    sqlite folder is not writable."""
     args = build_parser().parse_args(argv)
 
+    from pico_dist.errors import TRACKING_EXIT_CODE, TrackingUnavailable
     from pico_dist.train.config import ConfigError, load_config
-    from pico_dist.train.loop import train
-    from pico_dist.train.tracking import TrackingUnavailable
 
     def job() -> int:
-        train(load_config(args.config or default_config_path(), args.overrides))
+        cfg = load_config(args.config or default_config_path(), args.overrides)
+        from pico_dist.train.loop import train  # after the config: a bad one fails without loading torch's stack
+
+        train(cfg, overwrite=args.overwrite)
         return 0
 
-    handlers = [(ConfigError, "config error", 2), (TrackingUnavailable, "error", 3)]
+    handlers = [(ConfigError, "config error", 2), (TrackingUnavailable, "error", TRACKING_EXIT_CODE)]
     return run_reporting_errors(job, debug_requested(args.debug), handlers)

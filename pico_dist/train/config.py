@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
@@ -124,6 +125,18 @@ def _validate(cfg: JobConfig) -> None:
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{key}: must be > 0, got {value}")
+    d = cfg.data
+    if d.max_frames is not None and d.max_frames < 1:
+        raise ConfigError(f"data.max_frames: must be >= 1 (or null: every TRAIN frame), got {d.max_frames}")
+    if not 0.0 <= d.val_fraction < 1.0:
+        raise ConfigError(f"data.val_fraction: must be in [0, 1), got {d.val_fraction}")
+    if d.num_workers < 0:
+        raise ConfigError(f"data.num_workers: must be >= 0 (0: load in the main process), got {d.num_workers}")
+    if d.n_model_points <= 0:
+        raise ConfigError(f"data.n_model_points: must be > 0, got {d.n_model_points}")
+    if cfg.eval.at_end and not cfg.eval.splits:
+        raise ConfigError("eval.splits: is empty; name the splits to evaluate (e.g. [TEST, TEST_OCC]) or set "
+                          "eval.at_end=false")  # fmt: skip
     if cfg.data.image_size % 32:
         raise ConfigError(
             f"data.image_size: must be a multiple of 32 (the encoder's stride), got {cfg.data.image_size}"
@@ -172,30 +185,110 @@ def _build(layers: list[Any], where: str) -> JobConfig:
         cfg: JobConfig = _to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), *layers))
     except OmegaConfBaseException as e:
         raise _config_error(e, where) from e
-    _validate(cfg)
+    except ConfigError as e:
+        raise ConfigError(f"{e}{where}") from e
+    try:
+        _validate(cfg)
+    except ConfigError as e:
+        raise ConfigError(f"{e}{where}") from e
     return cfg
 
 
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """PyYAML's error in one line with its position: ``line 4, column 1: did not find expected ',' or ']' while
+    parsing a flow sequence started at line 3``."""
+    mark, context_mark = getattr(e, "problem_mark", None), getattr(e, "context_mark", None)
+    what = str(getattr(e, "problem", None) or str(e).splitlines()[0])
+    context = getattr(e, "context", None)
+    if context:
+        started = context_mark is not None and mark is not None and context_mark.line != mark.line
+        what += f" {context}" + (f" started at line {context_mark.line + 1}" if started else "")
+    mark = mark or context_mark
+    return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark is not None else what
+
+
+def _yaml_error(path: Path, e: yaml.YAMLError) -> ConfigError:
+    """``<file>: not valid YAML (line L, column C: what)``."""
+    return ConfigError(f"{path}: not valid YAML ({yaml_problem(e)})")
+
+
+def _file_layer(path: Path) -> DictConfig:
+    """The YAML file as a layer; one line naming the file (and the line) when it is not a YAML mapping."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder, not a config file (e.g. configs/paper.yaml)")
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file does not exist")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as e:
+        why = f"{e.reason} at byte {e.start}"
+        raise ConfigError(f"{path}: not a text (UTF-8) file, so not a YAML config ({why})") from e
+    try:
+        layer = OmegaConf.create(text) if text.strip() else OmegaConf.create()
+        top = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise _yaml_error(path, e) from e
+    except OmegaConfBaseException as e:
+        raise ConfigError(f"{path}: {str(e).splitlines()[0]}") from e
+    if top is not None and not isinstance(top, dict):
+        raise ConfigError(
+            f"{path}: the top level must be a mapping of sections (data:, model:, loss:, train:, eval:, tracking:), "
+            f"got {_yaml_kind(top)}"
+        )
+    return layer
+
+
+def _yaml_kind(value: Any) -> str:
+    if isinstance(value, list):
+        return f"a list of {len(value)} item{'s' if len(value) != 1 else ''}"
+    return f"{type(value).__name__} {value!r}"[:80]
+
+
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> JobConfig:
-    """Schema defaults <- YAML file <- dotted overrides (``section.key=value``), validated."""
-    layers = []
+    """Schema defaults <- YAML file <- dotted overrides (``section.key=value``), validated.
+
+    An error names the key and where its value came from: ``train.epochs: must be > 0, got 0 (configs/x.yaml)`` for
+    the file, ``... (override train.epochs=0)`` for the command line (the first override that makes the config
+    invalid); a file that is not YAML names its line."""
+    layers: list[Any] = []
     where = f" ({path})" if path else ""
     if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: config file does not exist")
-        try:
-            layers.append(OmegaConf.load(p))
-        except OmegaConfBaseException as e:
-            raise _config_error(e, where) from e
-    bad = [o for o in overrides if "=" not in o]
+        layers.append(_file_layer(Path(path)))
+    bad = [o for o in overrides if "=" not in o or not o.split("=", 1)[0].strip()]
     if bad:
         raise ConfigError(f"overrides must look like section.key=value, got {bad}")
+    if not overrides:
+        return _build(layers, where)
     try:
-        layers.append(_overrides_layer(overrides))
-    except OmegaConfBaseException as e:
-        raise _config_error(e, where) from e
-    return _build(layers, where)
+        return _build([*layers, _overrides_layer(overrides)], "")
+    except ConfigError as e:
+        error: ConfigError = e
+    except OmegaConfBaseException as e:  # a key the overrides' own layer cannot take
+        error = _config_error(e, "")
+    key = str(error).split(": ", 1)[0]
+    culprit = _override_of(key, overrides)
+    if culprit is None and (key == "?" or path is None):
+        culprit = _first_breaking(layers, overrides)
+    raise ConfigError(f"{error}{f' (override {culprit})' if culprit else where}") from error
+
+
+def _override_of(key: str, overrides: Sequence[str]) -> str | None:
+    """The last override that sets ``key``, a key inside it or the section holding it (the value that won)."""
+    for override in reversed(overrides):
+        k = override.split("=", 1)[0]
+        if k == key or k.startswith(f"{key}.") or key.startswith(f"{k}."):
+            return override
+    return None
+
+
+def _first_breaking(layers: list[Any], overrides: Sequence[str]) -> str | None:
+    """The first override after which the config no longer builds (the file's layers alone do)."""
+    for i, override in enumerate(overrides):
+        try:
+            _build([*layers, _overrides_layer(overrides[: i + 1])], "")
+        except (ConfigError, OmegaConfBaseException):
+            return override
+    return None
 
 
 def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
@@ -206,8 +299,12 @@ def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
         key, text = override.split("=", 1)
         if text in (literal_values(field_type(JobConfig, key)) or ()):
             OmegaConf.update(layer, key, text)
-        else:
+            continue
+        try:
             layer.merge_with_dotlist([override])
+        except yaml.YAMLError as e:
+            problem = yaml_problem(e).split(": ", 1)[-1]  # the position is within the value, not a file
+            raise ConfigError(f"{key}: {text!r} is not a YAML value ({problem})") from e
     return layer
 
 

@@ -43,6 +43,7 @@ from pico_dist.reports.tables import (
 )
 from pico_dist.train.checkpoint import load_checkpoint
 from pico_dist.train.config import JobConfig, config_from_dict
+from pico_dist.train.model_state import check_model_state, load_model_state
 
 if TYPE_CHECKING:
     from pico_dist.detect.detector import Detector
@@ -99,12 +100,51 @@ class PoseSource(Protocol):
         ...
 
 
+def check_device(device: str | torch.device, what: str = "device") -> torch.device:
+    """``device`` as a torch.device when this machine has it; else one line naming it (``what``, e.g.
+    ``--device``): ``--device cuda: CUDA is not available on this machine (torch 2.14.1 sees no GPU)``."""
+    try:
+        d = torch.device(device)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ValueError(f"{what} {device}: not a torch device (cpu, cuda, cuda:<index>)") from e
+    if d.type == "cuda":
+        if not torch.cuda.is_available():
+            why = "is built without CUDA" if torch.version.cuda is None else "sees no GPU"
+            torch_version = f"torch {torch.__version__} {why}"
+            raise ValueError(f"{what} {device}: CUDA is not available on this machine ({torch_version})")
+        n = torch.cuda.device_count()
+        if d.index is not None and d.index >= n:
+            have = "cuda:0" if n == 1 else f"cuda:0 ... cuda:{n - 1}"
+            raise ValueError(f"{what} {device}: this machine has {n} CUDA device{'s' * (n != 1)} ({have})")
+    elif d.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ValueError(f"{what} {device}: MPS is not available on this machine (torch {torch.__version__})")
+    elif d.type != "cpu":
+        raise ValueError(f"{what} {device}: evaluation runs on cpu or cuda (cuda:<index>), not {d.type}")
+    return d
+
+
+def require_splits(
+    data_root: str | Path, tool: str, splits: list[str], train_split: str = "TRAIN", skip_missing: bool = False
+) -> tuple[SurgRIPESplit, list[SurgRIPESplit]]:
+    """(the TRAIN split of the baseline, each of ``splits``), read before any model is loaded: a missing split is
+    a DataError naming its folder and the splits that are there (``skip_missing``: left out instead)."""
+    train = SurgRIPESplit(data_root, tool, train_split)
+    if skip_missing:
+        splits = [name for name in splits if (Path(data_root) / tool / name).is_dir()]
+    if not splits and not skip_missing:
+        raise ValueError("no splits to evaluate (e.g. --splits TEST TEST_OCC)")
+    return train, [SurgRIPESplit(data_root, tool, name) for name in splits]
+
+
 def load_trained_model(checkpoint: str | Path) -> tuple[PICO, JobConfig, dict[str, Any]]:
     """Model (eval mode, CPU) and the config it was trained with, from a pico_dist checkpoint."""
     ckpt = load_checkpoint(checkpoint)
     cfg = config_from_dict(ckpt["config"])
-    model = PICO(cfg.model.encoder, None, cfg.model.rotation)
-    model.load_state_dict(ckpt["model"])
+    m = cfg.model
+    check_model_state(checkpoint, ckpt["model"], None, m.encoder, m.rotation, "its config")  # before building it
+    model = PICO(m.encoder, None, m.rotation)
+    load_model_state(checkpoint, ckpt["model"], model, m.encoder, m.rotation, "its config")
     return model.eval(), cfg, ckpt
 
 
@@ -339,15 +379,14 @@ def evaluate_poses(
 ) -> EvalReport:
     """Metrics, predictions, tables and the plot for each split of ``splits`` under ``data_root/tool``, with the
     ``headline`` box source (detector | mask) and the mask boxes beside it."""
+    train, test_splits = require_splits(data_root, tool, splits, train_split, skip_missing)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    baseline_pose = mean_training_pose(SurgRIPESplit(data_root, tool, train_split))
+    baseline_pose = mean_training_pose(train)
     report = EvalReport(tool, out_dir, box_source=headline, poses_from=source.label)
     sections = []
-    for name in splits:
-        if skip_missing and not (Path(data_root) / tool / name).is_dir():
-            continue
-        ev, section = evaluate_split(source, SurgRIPESplit(data_root, tool, name), headline, baseline_pose, out_dir)
+    for split in test_splits:
+        ev, section = evaluate_split(source, split, headline, baseline_pose, out_dir)
         report.splits.append(ev)
         sections.append(section)
     if report.splits:
@@ -409,8 +448,11 @@ def evaluate_checkpoint(
     device: str | torch.device = "cpu",
     **kw,
 ) -> EvalReport:
-    """`evaluate_model` of a checkpoint with its training config (``kw``: `evaluate_model`'s options)."""
+    """`evaluate_model` of a checkpoint with its training config (``kw``: `evaluate_model`'s options); the device,
+    the checkpoint and the splits are checked before any frame is read."""
+    device = check_device(device)
     model, cfg, ckpt = load_trained_model(checkpoint)
+    require_splits(data_root, tool, splits, kw.get("train_split", "TRAIN"), kw.get("skip_missing", False))
     report = evaluate_model(model, cfg, data_root, tool, splits, out_dir, device=device, **kw)
     if cfg.tracking.enabled:
         report.mlflow_run_id, report.tracking_uri = ckpt.get("mlflow_run_id"), cfg.tracking.tracking_uri
@@ -432,6 +474,7 @@ def evaluate_export(
 ) -> EvalReport:
     """`evaluate_poses` of an exported folder on ONNX Runtime: what the organisers' harness runs (`ExportedPoses`),
     its own detector's boxes as the headline unless ``box_source="mask"``."""
+    require_splits(data_root, tool, splits, train_split, skip_missing)  # before the graphs are loaded
     source = ExportedPoses(model_dir, precision, batch_size, threads)
     headline = headline_box_source(box_source, True)
     return evaluate_poses(source, data_root, tool, splits, out_dir, headline, skip_missing, train_split)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
 import warnings
 from collections import defaultdict
@@ -30,7 +31,7 @@ from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.digest import split_digest
 from pico_dist.data.photometric import photometric_generator, prepare_images
 from pico_dist.data.sampler import EpochShuffleSampler
-from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.io import atomic_link
 from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
@@ -39,6 +40,7 @@ from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
+from pico_dist.train.model_state import check_model_state, load_model_state
 from pico_dist.train.run_names import default_run_name
 from pico_dist.train.tracking import (
     Tracker,
@@ -46,6 +48,7 @@ from pico_dist.train.tracking import (
     resolve_system_metrics,
     resolve_tracking_uri,
     system_facts,
+    tracking_uri_source,
 )
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
 
@@ -285,6 +288,54 @@ def checkpoint_payload(
     }
 
 
+#: What marks a folder as holding a training run: train.resume=none refuses to start another there.
+PREVIOUS_RUN_MARKERS = ("config.yaml", "checkpoints")
+#: What a run writes into train.output_dir (``--overwrite`` removes these, and only these, before a new run).
+RUN_OUTPUTS = ("checkpoints", "eval", "config.yaml", "history.json", "summary.json", "training_curves.png")
+
+
+def refuse_previous_run(cfg: JobConfig, overwrite: bool = False) -> list[Path]:
+    """The previous run's outputs in ``train.output_dir`` that a new run (``train.resume=none``) replaces; a
+    FileExistsError naming the folder when it holds a previous run (its ``config.yaml`` or ``checkpoints/``) and
+    ``overwrite`` is not set. ``train.resume=auto`` (a sweep trial, a restarted job) and a resume path write into it
+    as before; other files there (a detector, an export) are left alone."""
+    out = Path(cfg.train.output_dir)
+    if cfg.train.resume != "none" or not out.is_dir():
+        return []
+    found = [name for name in PREVIOUS_RUN_MARKERS if (out / name).exists()]
+    if found and not overwrite:
+        shown = ", ".join(f"{n}/" if (out / n).is_dir() else n for n in found)
+        raise FileExistsError(
+            f"{out}: holds a previous training run ({shown}); train.resume=auto continues it, another "
+            "train.output_dir starts a new one, --overwrite replaces it"
+        )
+    return [out / name for name in RUN_OUTPUTS if (out / name).exists()] if found else []
+
+
+def clear_previous_run(outputs: list[Path]) -> None:
+    """Remove what `refuse_previous_run` returned (main process, ``--overwrite``)."""
+    for path in outputs:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+
+
+def check_eval_splits(cfg: JobConfig) -> None:
+    """With ``eval.at_end``: every split of ``eval.splits`` must be a readable split of ``data.root`` before
+    training starts (a DataError naming the missing folder and the splits there), not an empty evaluation after it.
+    The TRAIN split is read first, so that a missing data folder reads as it always did."""
+    if not cfg.eval.at_end:
+        return
+    d = cfg.data
+    SurgRIPESplit(d.root, d.tool, d.train_split)
+    for name in cfg.eval.splits:
+        try:
+            SurgRIPESplit(d.root, d.tool, name)
+        except DataError as e:
+            raise DataError(f"{e}; eval.splits=[{', '.join(cfg.eval.splits)}]") from e
+
+
 def resume_path(cfg: JobConfig) -> Path | None:
     r = cfg.train.resume
     if r == "none":
@@ -339,11 +390,13 @@ class _Run:
     start_epoch: int = 0
 
 
-def train(cfg: JobConfig, on_epoch_end: EpochCallback | None = None) -> TrainResult:
+def train(cfg: JobConfig, on_epoch_end: EpochCallback | None = None, overwrite: bool = False) -> TrainResult:
     """Train, checkpoint and early-stop as ``cfg`` says, then evaluate on the test splits (main process).
 
-    ``on_epoch_end`` is called on every rank after each epoch (a sweep reports to Ray Tune from it)."""
-    run = _setup(cfg)
+    ``on_epoch_end`` is called on every rank after each epoch (a sweep reports to Ray Tune from it). A new run
+    (``train.resume=none``) into a ``train.output_dir`` holding a previous one fails unless ``overwrite``
+    (`refuse_previous_run`)."""
+    run = _setup(cfg, overwrite)
     try:
         _epochs(cfg, run, on_epoch_end)
     except BaseException as e:  # a NaN loss, a bad batch, an interrupt: the MLflow run says FAILED and why
@@ -385,17 +438,26 @@ def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> No
             break
 
 
-def _setup(cfg: JobConfig) -> _Run:
+def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
     """Accelerator, data, model, optimiser, schedule, early stopping; the resumed state; the MLflow run."""
+    previous = refuse_previous_run(cfg, overwrite)  # before anything is written (every rank checks)
     accelerator = build_accelerator(cfg, cfg.loss)
     # Fail before any work if the tracking server is unreachable (every rank checks, so none hangs).
     uri = resolve_tracking_uri(cfg.tracking.tracking_uri) if cfg.tracking.enabled else None
     if uri is not None:
-        check_tracking_uri(uri)
+        check_tracking_uri(uri, source=tracking_uri_source(cfg.tracking.tracking_uri, "tracking.tracking_uri"))
     if cfg.eval.at_end and cfg.eval.box_source == "detector" and cfg.eval.detector:
         from pico_dist.detect.detector import load_detector
 
         load_detector(cfg.eval.detector)  # a wrong eval.detector fails now, not after the epochs
+    check_eval_splits(cfg)  # a missing test split fails now, not after the epochs
+    resume = resume_path(cfg)
+    ckpt = load_checkpoint(resume) if resume is not None else None
+    if ckpt is not None:  # a checkpoint of another encoder fails now, in one line
+        check_model_state(resume, ckpt["model"], None, cfg.model.encoder, cfg.model.rotation, "this run's config")
+    if previous and accelerator.is_main_process:
+        clear_previous_run(previous)
+    accelerator.wait_for_everyone()
     set_seed(cfg.train.seed)
     split, train_ds, val_ds = build_datasets(cfg)
     # Workers are re-created each epoch (not persistent) so that their seeds follow the epoch's seed.
@@ -417,7 +479,7 @@ def _setup(cfg: JobConfig) -> _Run:
         accelerator, model, optimizer, scheduler, sampler, train_loader, val_loader, split, stopper,
         Tracker(False), out_dir, out_dir / "checkpoints",
     )  # fmt: skip
-    run_id = _resume(cfg, run)
+    run_id = _resume(cfg, run, resume, ckpt)
     tracking = accelerator.is_main_process and cfg.tracking.enabled
     run.tracker = Tracker(  # a resumed run continues its MLflow run
         tracking,
@@ -438,17 +500,17 @@ def _setup(cfg: JobConfig) -> _Run:
     return run
 
 
-def _resume(cfg: JobConfig, run: _Run) -> str | None:
-    """Load ``train.resume``'s checkpoint into ``run`` (model, optimiser, schedule, early stopping, history, RNG);
-    returns the MLflow run id it was logging to (None when starting fresh)."""
-    resume = resume_path(cfg)
-    if resume is None:
+def _resume(cfg: JobConfig, run: _Run, resume: Path | None, ckpt: dict[str, Any] | None) -> str | None:
+    """Load ``train.resume``'s checkpoint (``ckpt``, read from ``resume``) into ``run`` (model, optimiser, schedule,
+    early stopping, history, RNG); returns the MLflow run id it was logging to (None when starting fresh)."""
+    if resume is None or ckpt is None:
         return None
-    ckpt = load_checkpoint(resume)
     if ckpt["optimizer"] is None:  # DeepSpeed: sharded model/optimizer state saved by accelerate
         run.accelerator.load_state(str(resume.parent / "last_state"))
     else:
-        run.accelerator.unwrap_model(run.model).load_state_dict(ckpt["model"])
+        m = cfg.model
+        model = run.accelerator.unwrap_model(run.model)
+        load_model_state(resume, ckpt["model"], model, m.encoder, m.rotation, "this run's config")
         run.optimizer.load_state_dict(ckpt["optimizer"])
     run.scheduler.load_state_dict(ckpt["scheduler"])
     run.stopper.load_state_dict(ckpt["early_stopping"])
@@ -556,7 +618,6 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
                 device=device,
                 box_source=cfg.eval.box_source,
                 detector=cfg.eval.detector,
-                skip_missing=True,
                 cache_dir=cfg.data.cache_dir,
             )
             result.evaluation, result.evaluation_mask = report.summary(), report.summary_mask()

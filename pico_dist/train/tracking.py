@@ -27,6 +27,8 @@ from urllib.parse import quote, urlencode
 import numpy as np
 import requests
 
+from pico_dist.errors import TrackingUnavailable, TrackingUriError
+
 #: The experiment tag that MLflow 3's UI reads as the experiment's kind, and the kind of a training experiment.
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 ML_EXPERIMENT_KIND = "custom_model_development"
@@ -59,8 +61,13 @@ def retry_on_duplicate_key(call: Callable[[], Any], attempts: int = 5, wait_s: f
     raise AssertionError("unreachable")
 
 
-class TrackingUnavailable(RuntimeError):
-    """The tracking server cannot be reached (raised before training starts)."""
+#: The schemes of MLflow's SQL stores (a driver may follow, ``postgresql+psycopg2://``) and their default ports.
+DATABASE_PORTS = {"postgresql": 5432, "mysql": 3306, "mssql": 1433}
+#: What a tracking URI may be, for the messages.
+SUPPORTED_URIS = (
+    "sqlite:///<absolute path>, http(s)://<host>[:<port>] (an MLflow server), a database "
+    "(postgresql://, mysql://, mssql://) or databricks"
+)
 
 
 def resolve_tracking_uri(configured: str | None = None) -> str:
@@ -70,29 +77,83 @@ def resolve_tracking_uri(configured: str | None = None) -> str:
     return f"sqlite:///{(Path.cwd() / 'mlflow.db').resolve()}"
 
 
-def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
-    """Raise TrackingUnavailable with a clear message unless ``uri`` can take a run."""
-    if uri.startswith(("http://", "https://")):
+def tracking_uri_source(configured: str | None, option: str) -> str:
+    """Where `resolve_tracking_uri` took the URI from, for messages: ``option`` (``--tracking-uri``,
+    ``tracking.tracking_uri``) when given, else ``$MLFLOW_TRACKING_URI`` when set, else the default sqlite file."""
+    if configured:
+        return option
+    return "$MLFLOW_TRACKING_URI" if os.environ.get("MLFLOW_TRACKING_URI") else "default: ./mlflow.db"
+
+
+def _scheme(uri: str) -> str:
+    """``postgresql+psycopg2://...`` -> ``postgresql``; ``''`` for a plain path."""
+    return uri.split("://", 1)[0].split("+", 1)[0].lower() if "://" in uri else ""
+
+
+def check_tracking_uri(
+    uri: str, timeout_s: float = 5.0, *, source: str | None = None, must_exist: bool = False
+) -> None:
+    """One clear line unless ``uri`` can take a run. `TrackingUriError` (bad input) for a URI that cannot name a store
+    here: another scheme than `SUPPORTED_URIS` (MLflow 3's file store included), a relative sqlite path.
+    `TrackingUnavailable` for a store that cannot be used: a server must answer its health check within
+    ``timeout_s`` (MLflow itself retries for minutes), a database host must accept a connection within
+    ``timeout_s``, a sqlite folder must be writable (``must_exist``: the file must exist, for a command that reads
+    runs). ``source`` says where the URI came from (`tracking_uri_source`)."""
+    name = f"tracking URI {uri}" + (f" ({source})" if source else "")
+    scheme = _scheme(uri)
+    if scheme in ("http", "https"):
         health = uri.rstrip("/") + "/health"
         try:
             r = requests.get(health, timeout=timeout_s)
         except requests.RequestException as e:
             raise TrackingUnavailable(
-                f"MLflow tracking server {uri} cannot be reached ({type(e).__name__}); start it (e.g. `mlflow server "
-                f"--backend-store-uri sqlite:///$PWD/mlflow.db`), fix MLFLOW_TRACKING_URI or set tracking.enabled=false"
+                f"MLflow tracking server {uri} cannot be reached ({type(e).__name__} within {timeout_s:g} s"
+                f"{f'; from {source}' if source else ''}); start it (e.g. `mlflow server --backend-store-uri "
+                "sqlite:///$PWD/mlflow.db`), fix MLFLOW_TRACKING_URI or set tracking.enabled=false"
             ) from e
         if r.status_code != 200:
             raise TrackingUnavailable(f"MLflow tracking server {uri}: {health} answered HTTP {r.status_code}")
-    elif uri.startswith("sqlite:///"):
+    elif scheme == "sqlite":
+        if not uri.startswith("sqlite:///"):
+            raise TrackingUriError(f"{name}: a sqlite URI is sqlite:///<absolute path> (three slashes)")
         db = Path(uri.removeprefix("sqlite:///"))
         if not db.is_absolute():
-            raise TrackingUnavailable(f"tracking URI {uri}: use an absolute sqlite path (Tune changes directory)")
+            raise TrackingUriError(f"{name}: use an absolute sqlite path (Tune changes directory)")
+        if must_exist and not db.is_file():
+            raise TrackingUnavailable(
+                f"{name}: no MLflow store there ({db} does not exist); pass the store the runs were logged to "
+                "(--tracking-uri or MLFLOW_TRACKING_URI)"
+            )
         if not os.access(db.parent if db.parent.exists() else Path.cwd(), os.W_OK):
-            raise TrackingUnavailable(f"tracking URI {uri}: {db.parent} is not writable")
-    elif uri.startswith("file:") or "://" not in uri:
+            raise TrackingUnavailable(f"{name}: {db.parent} is not writable")
+    elif scheme in DATABASE_PORTS:
+        _check_database_host(uri, name, DATABASE_PORTS[scheme], timeout_s)
+    elif scheme in ("databricks", "databricks-uc", "uc"):
+        return  # credentials and workspace come from the Databricks configuration, not from here
+    elif scheme in ("", "file"):
+        raise TrackingUriError(f"{name}: MLflow 3.x's file store is not supported; use {SUPPORTED_URIS}")
+    else:
+        raise TrackingUriError(f"{name}: unsupported scheme {scheme!r}; use {SUPPORTED_URIS}")
+
+
+def _check_database_host(uri: str, name: str, default_port: int, timeout_s: float) -> None:
+    """A database URI's host must accept a TCP connection within ``timeout_s`` (no host: a local socket, unchecked)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(uri)
+        host, port = parts.hostname, parts.port or default_port
+    except ValueError as e:
+        raise TrackingUriError(f"{name}: not a valid database URI ({e})") from e
+    if not host:
+        return
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as e:
         raise TrackingUnavailable(
-            f"tracking URI {uri}: MLflow 3.x's file store is not supported; use sqlite:/// or http://"
-        )
+            f"{name}: the database at {host}:{port} cannot be reached ({type(e).__name__}, {timeout_s:g} s)"
+        ) from e
 
 
 def is_server(uri: str | None) -> bool:
