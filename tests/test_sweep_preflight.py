@@ -30,6 +30,14 @@ def test_a_search_space_is_checked_at_its_bounds() -> None:
     assert all(p["loss.preset"] == "full" for p in points)
 
 
+def test_a_value_only_tune_can_draw_is_left_to_the_trial() -> None:
+    from ray import tune
+
+    space = {"loss.preset": tune.grid_search(["rt", "full"]), "train.lr": tune.sample_from(lambda spec: 1e-3)}
+    assert trial_points(space) == [{"loss.preset": "rt"}, {"loss.preset": "full"}]
+    assert [c.loss.preset for c in trial_configs(SMOKE, [], None, space)] == ["rt", "full"]
+
+
 def test_every_trial_config_loads_as_the_trial_loads_it(synth_root) -> None:
     configs = trial_configs(SMOKE, ["train.epochs=2"], str(synth_root), ablation_space(["rt", "full"], ["LND"], [0, 1]))
     assert [(c.loss.preset, c.train.seed) for c in configs] == [("rt", 0), ("rt", 1), ("full", 0), ("full", 1)]

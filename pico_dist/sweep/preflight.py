@@ -15,10 +15,11 @@ from pico_dist.sweep.space import overrides_of, trial_label
 from pico_dist.train.config import ConfigError, JobConfig, load_config
 
 
-def _values(value: Any) -> list[Any]:
+def _values(value: Any) -> list[Any] | None:
     """The values of one search-space entry worth checking: a grid's every value, a range's two bounds, a choice's
-    every category, or the constant itself."""
-    from ray.tune.search.sample import Categorical, Float, Integer
+    every category, or the constant itself; None for a value only Tune can draw (``tune.sample_from``, which may
+    read the trial's other params)."""
+    from ray.tune.search.sample import Categorical, Domain, Float, Integer
 
     if isinstance(value, Mapping) and set(value) == {"grid_search"}:
         return list(value["grid_search"])
@@ -28,6 +29,8 @@ def _values(value: Any) -> list[Any]:
         return [value.lower, value.upper]
     if isinstance(value, Integer):  # tune.randint: upper is exclusive
         return [value.lower, value.upper - 1]
+    if isinstance(value, Domain):  # tune.sample_from and other custom samplers
+        return None
     return [value]
 
 
@@ -39,13 +42,14 @@ def trial_points(param_space: Mapping[str, Any]) -> list[dict[str, Any]]:
     grids = {
         k: v["grid_search"] for k, v in param_space.items() if isinstance(v, Mapping) and set(v) == {"grid_search"}
     }
-    sampled = {k: _values(v) for k, v in param_space.items() if k not in grids}
+    drawn = {k: _values(v) for k, v in param_space.items() if k not in grids}
+    sampled = {k: v for k, v in drawn.items() if v is not None}  # a sample_from key keeps the base config's value
     variants = max((len(v) for v in sampled.values()), default=1)
     points = []
     for combo in itertools.product(*grids.values()):
         for i in range(variants):
             point = {**dict(zip(grids, combo, strict=True)), **{k: v[min(i, len(v) - 1)] for k, v in sampled.items()}}
-            points.append({k: point[k] for k in param_space})
+            points.append({k: point[k] for k in param_space if k in point})
     return points
 
 
