@@ -5,8 +5,9 @@ detector as ``make demo`` does, runs the 6-preset × 3-seed grid through ``sweep
 ``configs/ablation.yaml`` (two trials at once, one core each; every trial evaluates its best checkpoint with the
 detector's boxes, the paper's protocol, and with ground-truth mask boxes as an upper bound), and writes the report
 (Table 2 over seeds, bootstrap intervals of each preset's difference from ``rt``, a verdict per claim of the paper,
-the wall time of each part) into ``<out>/sweeps/ablation-LND/``, then the goal figures (``benchmarks/ablation_goals.py``)
-into ``<out>/ablation_goals.{json,md}``; with ``--commit-results`` both go into ``benchmarks/results/ablation/``.
+the wall time of each part) into ``<out>/sweeps/ablation-LND/``, then the goal figures
+(``benchmarks/ablation_goals.py``) into ``<out>/ablation_goals.{json,md}``; with ``--commit-results`` both go into
+``benchmarks/results/ablation/``.
 
     python benchmarks/ablation.py [--out runs/ablation] [--train 600 --test 100 --test-occ 100] [overrides ...]
     python benchmarks/ablation.py --resume        # continue an interrupted run: finished parts and trials are kept
