@@ -19,7 +19,7 @@ import shlex
 import subprocess
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote, urlencode
@@ -391,8 +391,12 @@ class MlflowServer:
         port: int | None = None,
         backend_store_uri: str | None = None,
         startup_timeout_s: float = 120.0,
+        extra_args: Sequence[str] = (),
+        env: Mapping[str, str] | None = None,
     ):
         self.root = Path(root).resolve()
+        self.extra_args = list(extra_args)  # e.g. ["--app-name", "basic-auth"]
+        self.env = dict(env or {})  # added to this process's environment (e.g. MLFLOW_AUTH_CONFIG_PATH)
         self.backend_store_uri = backend_store_uri or f"sqlite:///{self.root / 'mlflow.db'}"
         self.port = port or free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
@@ -420,9 +424,11 @@ class MlflowServer:
             self.backend_store_uri,
             "--artifacts-destination",
             str(self.root / "mlartifacts"),
+            *self.extra_args,
         ]
         self._log = open(self.root / "mlflow-server.log", "w")  # noqa: SIM115 - closed in stop()
-        self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root)
+        env = {**os.environ, **self.env}
+        self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root, env=env)
         if while_starting is not None:
             try:
                 while_starting()
