@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -164,6 +165,10 @@ def main() -> int:
         timed(parts, "rerun_searched_s", searched + reruns + shared, env)
         paper = sweep_cmd("ablation.py", CONFIG, ARMS["paper"], out, data, args.resume)
         timed(parts, "rerun_paper_s", paper + reruns + shared + PAPER_WEIGHTS, env)
+    except subprocess.CalledProcessError as e:
+        step = Path(e.cmd[1]).name
+        print(f"[loss-weights] {step} exited {e.returncode}; continue with --resume (make loss-weights RESUME=1)")
+        return 1
     finally:
         parts_file.write_text(json.dumps(parts, indent=1))
     start = time.perf_counter()

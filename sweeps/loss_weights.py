@@ -78,7 +78,8 @@ def _run(args: argparse.Namespace) -> int:
         on_done=write_best,
     )
     print(f"sweep {opts.name}: {len(result.rows)} trials in {result.wall_s:.0f} s; {result.sweep_dir}\n{result.browse}")
-    line, code = outcome(opts.name, result, interrupted=False)  # a trial ASHA stopped early is not unfinished
+    unfinished = any(r.status == "UNFINISHED" for r in result.rows)  # ASHA's early stops are STOPPED, not this
+    line, code = outcome(opts.name, result, interrupted=unfinished)
     print(line)
     return code
 

@@ -84,3 +84,28 @@ def test_the_last_line_counts_failed_trials_and_the_exit_code_follows(tmp_path) 
         "sweep grid: all 2 trials finished",
         0,
     )
+
+
+class _Grid(list):
+    """A ResultGrid's shape: its results, and Tune's trials behind them (with their status)."""
+
+    def __init__(self, results, statuses):
+        super().__init__(results)
+        self._experiment_analysis = type("A", (), {"trials": [type("T", (), {"status": s})() for s in statuses]})()
+
+
+def test_a_trial_the_stop_caught_half_way_is_unfinished_not_stopped(tmp_path) -> None:
+    """A search's early stops (ASHA: Tune's TERMINATED without done_epochs) are STOPPED; trials still pending or
+    running when the sweep was interrupted are UNFINISHED, so the sweep says to resume instead of "finished"."""
+    from types import SimpleNamespace
+
+    from pico_dist.sweep.driver import rows_of
+
+    def result(metrics):
+        return SimpleNamespace(metrics=metrics, config={}, error=None, path=str(tmp_path / "t"))
+
+    grid = _Grid(
+        [result({"done_epochs": 16}), result({"training_iteration": 4}), result({"training_iteration": 9}), result({})],
+        ["TERMINATED", "TERMINATED", "RUNNING", "PENDING"],
+    )
+    assert [r.status for r in rows_of(grid)] == ["TERMINATED", "STOPPED", "UNFINISHED", "UNFINISHED"]

@@ -213,14 +213,26 @@ def build_tuner(
     )
 
 
+def _tune_statuses(results) -> list[str | None]:
+    """Tune's own status of each trial of a ResultGrid, in its order (None where this Ray does not expose it)."""
+    trials = getattr(getattr(results, "_experiment_analysis", None), "trials", None)
+    if trials is None or len(trials) != len(results):
+        return [None] * len(results)
+    return [str(t.status) for t in trials]
+
+
 def rows_of(results) -> list[TrialRow]:
-    """One `TrialRow` per trial of a Tune ResultGrid."""
+    """One `TrialRow` per trial of a Tune ResultGrid. ``status``: ERROR; TERMINATED (trained to its end); STOPPED
+    (ended early by the scheduler or the in-loop rule); UNFINISHED (pending, running or paused when the sweep was
+    stopped: ``--resume`` continues it)."""
     rows = []
-    for r in results:
+    for r, tune_status in zip(results, _tune_statuses(results), strict=True):
         metrics = dict(r.metrics or {})
         params = {k: v for k, v in (r.config or {}).items()}
         error = None if r.error is None else f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
         status = "ERROR" if r.error is not None else ("TERMINATED" if "done_epochs" in metrics else "STOPPED")
+        if status != "ERROR" and tune_status not in (None, "TERMINATED", "ERROR"):
+            status = "UNFINISHED"
         trial_id = str(metrics.get("trial_id") or Path(r.path).name)
         rows.append(TrialRow(trial_id, params, status, error, _plain(metrics), str(r.path)))
     return rows
