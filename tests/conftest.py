@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
-from helpers import write_organisers_layout
+from helpers import write_organisers_layout, write_someone_elses_set
 from hypothesis import settings
 
 # Property tests: random examples while developing, a fixed (derandomised) set in CI so that a run is repeatable.
@@ -18,6 +18,12 @@ settings.load_profile("pico")
 @pytest.fixture(scope="session")
 def organisers_root(tmp_path_factory) -> Path:
     return write_organisers_layout(tmp_path_factory.mktemp("organisers"))
+
+
+@pytest.fixture
+def someone_elses_set(tmp_path) -> Path:
+    """A folder holding files nobody here wrote (an MBF set, say): a refused write leaves it byte-identical."""
+    return write_someone_elses_set(tmp_path / "theirs")
 
 
 @pytest.fixture(scope="session")

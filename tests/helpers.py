@@ -6,6 +6,7 @@ the `train.py` smoke command, `accelerate launch` on a free port, running a comm
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -111,6 +112,20 @@ def write_organisers_layout(
     return root
 
 
+def write_someone_elses_set(root: Path) -> Path:
+    """A folder holding files nobody here wrote (an MBF set, say), that a refused write must leave byte-identical."""
+    (root / "MBF" / "TRAIN" / "pose").mkdir(parents=True)
+    (root / "MBF" / "TRAIN" / "pose" / "0.npy").write_bytes(b"their pose")
+    (root / "notes.txt").write_text("keep me\n")
+    return root
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    """Every file under root -> sha256 of its bytes (names relative to root)."""
+    files = [p for p in sorted(root.rglob("*")) if p.is_file()]
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
 # ---------------------------------------------------------------------------------------------------- commands
 
 
@@ -174,3 +189,14 @@ def run_failing(cmd: list[str], cwd: Path, timeout: int = 600, env: dict | None 
     proc = _run(cmd, cwd, timeout, env)
     assert proc.returncode != 0, _shown(cmd, proc)
     return proc
+
+
+def error_line(proc: subprocess.CompletedProcess | str, prefix: str = "error: ") -> str:
+    """The one line of stderr (a finished process's, or the text) that reports the error; asserts there is exactly
+    one, that it starts with ``prefix`` and that no traceback was printed."""
+    stderr = proc if isinstance(proc, str) else proc.stderr
+    assert "Traceback" not in stderr, stderr
+    lines = [line for line in stderr.splitlines() if "error:" in line]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith(prefix), lines[0]
+    return lines[0]

@@ -9,24 +9,15 @@ tests/test_no_overwrite.py."""
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
-from helpers import ROOT
+from helpers import ROOT, error_line, tree_digest
 
 ABLATION_CONFIG = str(ROOT / "configs" / "smoke.yaml")
-
-
-def tree_digest(root: Path) -> dict[str, str]:
-    """Every file under root -> sha256 of its bytes (names relative to root)."""
-    return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in root.rglob("*") if p.is_file()
-    }
 
 
 def _script_main(name: str) -> Callable[[list[str]], int]:
@@ -107,22 +98,13 @@ CASES = [
 ]  # fmt: skip
 
 
-@pytest.fixture
-def theirs(tmp_path) -> Path:
-    """A folder holding files nobody here wrote (an MBF set, say)."""
-    root = tmp_path / "theirs"
-    (root / "MBF" / "TRAIN" / "pose").mkdir(parents=True)
-    (root / "MBF" / "TRAIN" / "pose" / "0.npy").write_bytes(b"their pose")
-    (root / "notes.txt").write_text("keep me\n")
-    return root
-
-
 @pytest.mark.parametrize("case", CASES, ids=[c.kind for c in CASES])
-def test_bad_input(case: Case, synth_root, theirs, tmp_path, capsys, monkeypatch) -> None:
+def test_bad_input(case: Case, synth_root, someone_elses_set, tmp_path, capsys, monkeypatch) -> None:
     import ray
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    theirs = someone_elses_set
     fill = {"data": str(synth_root), "theirs": str(theirs), "tmp": str(tmp_path)}
     argv = [a.format(**fill) for a in case.argv]
     before, data_before = tree_digest(theirs), tree_digest(synth_root)
@@ -133,11 +115,9 @@ def test_bad_input(case: Case, synth_root, theirs, tmp_path, capsys, monkeypatch
         code = e.code
     elapsed = time.perf_counter() - start
     err = capsys.readouterr().err
-    assert "Traceback" not in err, err
-    lines = [line for line in err.splitlines() if "error:" in line]
-    assert len(lines) == 1, err
+    line = error_line(err, prefix="")  # "error: …" or "config error: …"; exactly one, no traceback
     assert code == case.code, err
-    assert case.fragment.format(**fill) in lines[0]
+    assert case.fragment.format(**fill) in line
     assert tree_digest(theirs) == before and tree_digest(synth_root) == data_before
     assert not ray.is_initialized()
     assert not (tmp_path / "sweeps").exists() or not any((tmp_path / "sweeps").rglob("tune"))

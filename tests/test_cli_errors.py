@@ -4,28 +4,18 @@ in subprocesses."""
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
-from helpers import BIN, ROOT, accelerate_launch, run_failing, smoke_command
+from helpers import BIN, ROOT, accelerate_launch, error_line, run_failing, smoke_command
 
 from pico_dist.train.cli import default_config_path
 
 TRAIN = [sys.executable, str(ROOT / "train.py")]
 PICO_DIST = [str(BIN / "pico-dist")]
 NO_TRACKING_ENV = {"MLFLOW_TRACKING_URI": ""}  # paper.yaml tracks: to a sqlite file in the cwd, never a server
-
-
-def error_line(proc: subprocess.CompletedProcess, prefix: str = "error: ") -> str:
-    """The one line of stderr that reports the error; asserts there is exactly one and no traceback."""
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if "error:" in line]
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith(prefix), lines[0]
-    return lines[0]
 
 
 # ---------------------------------------------------------------------------------------------------- train.py

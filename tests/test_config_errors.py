@@ -6,8 +6,6 @@ refused to write is byte for byte as it was."""
 
 from __future__ import annotations
 
-import hashlib
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -16,27 +14,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import BIN, ROOT, run, run_failing, smoke_command, write_organisers_layout
+from helpers import BIN, ROOT, error_line, run, run_failing, smoke_command, tree_digest, write_organisers_layout
 
 TRAIN = [sys.executable, str(ROOT / "train.py")]
 SMOKE = [*TRAIN, "--config", str(ROOT / "configs" / "smoke.yaml")]
 PICO_DIST = [str(BIN / "pico-dist")]
 NO_TRACKING_ENV = {"MLFLOW_TRACKING_URI": ""}
-
-
-def tree_digest(root: Path) -> dict[str, str]:
-    """Every file under root -> sha256 of its bytes (names relative to root)."""
-    files = [p for p in sorted(root.rglob("*")) if p.is_file()]
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
-
-
-def error_line(proc: subprocess.CompletedProcess, prefix: str = "error: ") -> str:
-    """The one line of stderr that reports the error; asserts there is exactly one and no traceback."""
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if "error:" in line]
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith(prefix), lines[0]
-    return lines[0]
 
 
 @dataclass(frozen=True)

@@ -11,28 +11,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import tree_digest
 
 from pico_dist.io import INCOMPLETE_MARKER, refuse_non_empty, staged_folder
 from pico_dist.synth.generator import generate_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 PICO_DIST = [sys.executable, "-m", "pico_dist.cli"]
-
-
-def tree_digest(root: Path) -> dict[str, str]:
-    """Every file under root -> sha256 of its bytes (names relative to root)."""
-    files = [p for p in sorted(root.rglob("*")) if p.is_file()]
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
-
-
-@pytest.fixture
-def someone_elses_set(tmp_path) -> Path:
-    """A folder holding files nobody here wrote (an MBF set, say)."""
-    root = tmp_path / "theirs"
-    (root / "MBF" / "TRAIN" / "pose").mkdir(parents=True)
-    (root / "MBF" / "TRAIN" / "pose" / "0.npy").write_bytes(b"their pose")
-    (root / "notes.txt").write_text("keep me\n")
-    return root
 
 
 def run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
