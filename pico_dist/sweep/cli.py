@@ -124,13 +124,12 @@ def prepare_smoke_data(opts: SweepOptions, tool: str = "LND") -> str:
 
 
 def run_sweep_command(job: Callable[[], int], debug: bool) -> int:
-    """Run a sweep script's ``job`` the way ``train.py`` runs training: a bad config is ``config error: …`` (exit
-    2), an unreachable tracking server ``error: …`` (exit 3), other bad input ``error: …`` (exit 1), each one line
-    (the traceback only with ``--debug``)."""
-    from pico_dist.train.config import ConfigError
-    from pico_dist.train.tracking import TrackingUnavailable
+    """Run a sweep script's ``job`` the way ``train.py`` runs training (`pico_dist.train.cli.error_handlers`): a bad
+    config is ``config error: …`` (exit 2), an unreachable tracking server ``error: …`` (exit 3), other bad input
+    ``error: …`` (exit 1), each one line (the traceback only with ``--debug``)."""
+    from pico_dist.train.cli import error_handlers
 
-    return run_reporting_errors(job, debug, [(ConfigError, "config error", 2), (TrackingUnavailable, "error", 3)])
+    return run_reporting_errors(job, debug, error_handlers())
 
 
 def outcome(name: str, result: SweepResult, interrupted: bool) -> tuple[str, int]:

@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from pico_dist.errors import debug_requested, run_reporting_errors
+from pico_dist.errors import ErrorHandler, debug_requested, run_reporting_errors
 
 #: The repository root: the folder holding train.py, configs/ and the pico_dist package.
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -50,8 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sqlite folder is not writable."""
     args = build_parser().parse_args(argv)
 
-    from pico_dist.errors import TRACKING_EXIT_CODE, TrackingUnavailable
-    from pico_dist.train.config import ConfigError, load_config
+    from pico_dist.train.config import load_config
 
     def job() -> int:
         cfg = load_config(args.config or default_config_path(), args.overrides)
@@ -60,5 +59,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         train(cfg, overwrite=args.overwrite)
         return 0
 
-    handlers = [(ConfigError, "config error", 2), (TrackingUnavailable, "error", TRACKING_EXIT_CODE)]
-    return run_reporting_errors(job, debug_requested(args.debug), handlers)
+    return run_reporting_errors(job, debug_requested(args.debug), error_handlers())
+
+
+def error_handlers() -> list[ErrorHandler]:
+    """How a command that loads a job config reports its errors (``train.py``, the sweep scripts): a bad config
+    ``config error: …`` with exit code 2, a tracking store that cannot be used ``error: …`` with exit code 3 (other
+    bad input: ``error: …``, 1, `run_reporting_errors`' default)."""
+    from pico_dist.errors import TRACKING_EXIT_CODE, TrackingUnavailable
+    from pico_dist.train.config import ConfigError
+
+    return [(ConfigError, "config error", 2), (TrackingUnavailable, "error", TRACKING_EXIT_CODE)]
