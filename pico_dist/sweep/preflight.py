@@ -71,11 +71,21 @@ def trial_configs(
 
 def check_trial_data(configs: list[JobConfig]) -> None:
     """Each trial's data exists: its tool's TRAIN split and, when it evaluates at the end, every ``eval.splits``
-    split (a `DataError` naming the missing folder and what is there). Each (root, tool, split) is opened once."""
-    needed: dict[tuple[str, str, str], None] = {}
-    for cfg in configs:
-        splits = [cfg.data.train_split, *(cfg.eval.splits if cfg.eval.at_end else [])]
-        for split in splits:
-            needed[(str(Path(cfg.data.root).resolve()), cfg.data.tool, split)] = None
-    for root, tool, split in needed:
-        SurgRIPESplit(root, tool, split)
+    split (`pico_dist.train.evaluate.require_splits`: a `DataError` naming the missing folder and what is there),
+    once for each distinct (root, tool, TRAIN split, evaluation splits) of the trials."""
+    from pico_dist.train.evaluate import require_splits
+
+    needed = dict.fromkeys(  # in the trials' order
+        (
+            str(Path(c.data.root).resolve()),
+            c.data.tool,
+            c.data.train_split,
+            tuple(c.eval.splits if c.eval.at_end else ()),
+        )
+        for c in configs
+    )
+    for root, tool, train_split, splits in needed:
+        if splits:
+            require_splits(root, tool, list(splits), train_split)
+        else:
+            SurgRIPESplit(root, tool, train_split)
