@@ -149,14 +149,11 @@ def _train_detector(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from pico_dist.io import refuse_non_empty
     from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 
-    # What can be refused is refused first, in seconds: a folder it may not write, a tracking URI it cannot use (exit
-    # 1) or a store that does not answer within 5 s, not minutes of MLflow's retries, or is not there (exit 3).
-    out = args.out or (Path(args.checkpoint).resolve().parent.parent / "export" if args.checkpoint else None)
-    if out is not None:
-        refuse_non_empty(out, "pico-dist export", args.overwrite)
+    # A tracking URI it cannot use (exit 1) or a store that does not answer within 5 s, not minutes of MLflow's
+    # retries, or is not there (exit 3) is refused first; a folder it may not write, by the export itself before it
+    # loads anything (`pico_dist.export.pipeline.refuse_out`).
     if not args.checkpoint:
         uri = resolve_tracking_uri(args.tracking_uri)
         check_tracking_uri(uri, source=tracking_uri_source(args.tracking_uri, "--tracking-uri"), must_exist=True)
@@ -169,6 +166,7 @@ def _export(args: argparse.Namespace) -> int:
         args.model_name, args.alias,
     )  # fmt: skip
     if args.checkpoint:
+        out = args.out or Path(args.checkpoint).resolve().parent.parent / "export"
         report = export_checkpoint(args.checkpoint, out, opts, args.overwrite)
     else:
         chosen = named_run(uri, args.run_id) if args.run_id else best_run(uri, args.experiment, args.metric, args.mode)

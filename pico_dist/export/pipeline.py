@@ -179,16 +179,16 @@ def refuse_out(model_dir: str | Path, overwrite: bool, inputs: dict[str, str | P
     return model_dir
 
 
-def check_inputs(cfg: JobConfig, root: str, opts: ExportOptions) -> None:
+def check_inputs(cfg: JobConfig, root: str, opts: ExportOptions) -> SurgRIPESplit:
     """The splits the export reads (TEST for parity and the model points; with INT8, the calibration's TRAIN split
-    and ``opts.int8_split``) and the detector, before any graph is written."""
+    and ``opts.int8_split``) and the detector, before any graph is written; returns the TEST split."""
     needed = ["TEST"] + ([cfg.data.train_split, opts.int8_split] if opts.int8 else [])
-    for split in dict.fromkeys(needed):
-        SurgRIPESplit(root, cfg.data.tool, split)
+    splits = {name: SurgRIPESplit(root, cfg.data.tool, name) for name in dict.fromkeys(needed)}
     if opts.detector:
         from pico_dist.detect.detector import load_detector
 
         load_detector(opts.detector)
+    return splits["TEST"]
 
 
 def export_checkpoint(
@@ -205,7 +205,7 @@ def export_checkpoint(
     model, cfg, _ = load_trained_model(checkpoint)
     root = opts.data_root or cfg.data.root
     refuse_out(model_dir, overwrite, {"data": root})
-    check_inputs(cfg, root, opts)
+    test = check_inputs(cfg, root, opts)
     with staged_folder(model_dir, EXPORT, overwrite) as staging:
         export_pose(model, staging / "pose.onnx", cfg.data.image_size)
         session = ort_session(staging / "pose.onnx", opts.threads)
@@ -218,7 +218,6 @@ def export_checkpoint(
             )
         int8 = run_int8(cfg, root, staging, opts, session) if opts.int8 else None
         detector = export_detector(opts.detector, staging) if opts.detector else None
-        test = SurgRIPESplit(root, cfg.data.tool, "TEST")
         write_model_points(test, staging / "model_points.npy")
         spec = model_spec(cfg, test, opts.int8, detector)
         spec = replace(spec, checkpoint=str(Path(checkpoint).resolve()), run_id=run_id)
