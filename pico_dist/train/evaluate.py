@@ -449,10 +449,9 @@ def evaluate_checkpoint(
     **kw,
 ) -> EvalReport:
     """`evaluate_model` of a checkpoint with its training config (``kw``: `evaluate_model`'s options); the device,
-    the checkpoint and the splits are checked before any frame is read."""
+    the checkpoint and the splits (`evaluate_poses`' first step) are checked before any frame is read."""
     device = check_device(device)
     model, cfg, ckpt = load_trained_model(checkpoint)
-    require_splits(data_root, tool, splits, kw.get("train_split", "TRAIN"), kw.get("skip_missing", False))
     report = evaluate_model(model, cfg, data_root, tool, splits, out_dir, device=device, **kw)
     if cfg.tracking.enabled:
         report.mlflow_run_id, report.tracking_uri = ckpt.get("mlflow_run_id"), cfg.tracking.tracking_uri
