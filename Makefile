@@ -37,8 +37,9 @@ $(DEMO)/.complete: $(STAMP)
 	$(BIN)/pico-dist synth --out $(DEMO) --tools LND --train 240 --test 40 --test-occ 40 --workers 2
 	touch $@
 
-# The paper's Table 2 on the synthetic benchmark (6 presets x 3 seeds, LND), data to report, about 100 minutes on
-# 2 cores; RESUME=1 continues an interrupted run. ABLATION_OUT: where data, runs and MLflow go.
+# The paper's Table 2 on the synthetic benchmark (6 presets x 3 seeds, LND), data to report and goal figures (the wall
+# time of each part measured: benchmarks/results/ablation/ablation_goals.md); RESUME=1 continues an interrupted run.
+# ABLATION_OUT: where data, runs and MLflow go.
 ABLATION_OUT ?= runs/ablation
 ablation: $(STAMP)
 	$(BIN)/python benchmarks/ablation.py --out $(ABLATION_OUT) $(if $(RESUME),--resume) --commit-results

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import platform
 import shutil
 import statistics
@@ -21,10 +22,8 @@ import sys
 from pathlib import Path
 
 from _results import commit, cpu_flags
+from ablation import RESULTS, ROOT, SWEEP_NAME
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "ablation"
-SWEEP_NAME = "ablation-LND"
 #: The issue's goals: seed spread (std / mean of full's TEST rotation), full / baseline rotation per split, minutes.
 GOALS = {"seed_spread": 0.15, "TEST": 0.35, "TEST_OCC": 0.60, "wall_min": 100.0}
 SPLIT_KEYS = {"TEST": "LND", "TEST_OCC": "LND_OCC"}
@@ -116,7 +115,7 @@ def main() -> int:
     parts = json.loads((out / "parts.json").read_text())
     facts = {
         "date": datetime.date.today().isoformat(),
-        "machine": f"{platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores",
+        "machine": f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores",
         "cpu_flags": cpu_flags(),
         "commit": commit(),
     }
