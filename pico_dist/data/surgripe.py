@@ -290,16 +290,18 @@ def load_npy(path: Path, what: str) -> np.ndarray:
     cannot be read, is not a ``.npy`` file (e.g. text) or holds strings, booleans or objects. ``what``: what the file
     should hold, for the message."""
     try:
-        with path.open("rb") as f:
-            head = f.read(len(NPY_MAGIC))
+        f = path.open("rb")  # opened once: this runs for every pose a training step reads
     except OSError as e:
         raise DataError(f"{path}: cannot read {what} ({e.strerror or e})") from None
-    if head != NPY_MAGIC:
-        raise DataError(f"{path}: not a NumPy .npy file ({what} expected; it starts with {head!r})")
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as e:
-        raise DataError(f"{path}: cannot read {what} ({_first_line(e)})") from None
+    with f:
+        head = f.read(len(NPY_MAGIC))
+        if head != NPY_MAGIC:
+            raise DataError(f"{path}: not a NumPy .npy file ({what} expected; it starts with {head!r})")
+        f.seek(0)
+        try:
+            arr = np.load(f, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise DataError(f"{path}: cannot read {what} ({_first_line(e)})") from None
     if arr.dtype.kind not in "iuf":
         raise DataError(f"{path}: {what} holds {_dtype_kind(arr.dtype)} (dtype {arr.dtype}), expected numbers")
     return arr
