@@ -60,3 +60,37 @@ def exported_model(random_checkpoint, trained_detector, tmp_path_factory):
     from realtime import exported
 
     return exported(random_checkpoint, trained_detector.path, tmp_path_factory.mktemp("export"))
+
+
+# ---------------------------------------------------------------- tracking servers (tests/servers.py)
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """One PostgreSQL server for the session (each MLflow server gets a database of its own); skips, saying why in one
+    line, where PostgreSQL's binaries are missing."""
+    from servers import NO_POSTGRES, PostgresServer, postgres_available
+
+    if not postgres_available():
+        pytest.skip(NO_POSTGRES)
+    with PostgresServer() as pg:
+        yield pg
+
+
+@pytest.fixture
+def mlflow_postgres(postgres, tmp_path):
+    """A real MLflow server on a fresh PostgreSQL database (the store of docker/ and k8s/); yields it started."""
+    from servers import mlflow_server
+
+    with mlflow_server(tmp_path / "mlflow", "postgresql", postgres) as server:
+        yield server
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def mlflow_store(request, tmp_path):
+    """The same test on both stores: a real MLflow server on sqlite, then on PostgreSQL (yields it started)."""
+    from servers import mlflow_server
+
+    pg = request.getfixturevalue("postgres") if request.param == "postgresql" else None
+    with mlflow_server(tmp_path / "mlflow", request.param, pg) as server:
+        yield server
