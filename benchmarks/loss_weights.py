@@ -1,7 +1,10 @@
 """The loss-weight search at the ablation's budget, answered: TPE + ASHA on ``full``, then its best weights against
 the paper's over 3 seeds, with the report's bootstrap interval of the difference.
 
-Runs after ``make ablation`` (``benchmarks/ablation.py``), on its data set, detector and caches (``--out``):
+Runs on ``make ablation``'s data set, detector and caches (``--out``). Where that folder holds no finished grid, it
+writes them itself the way ``benchmarks/ablation.py`` does (the same seeded data set and detector; the detector's IoU
+is checked against the committed ``benchmarks/results/ablation/detector.json``), takes the grid's ``full`` from the
+committed ``ablation_records.json``, and needs ``--trials``:
 
 1. ``sweeps/loss_weights.py`` with ``configs/ablation.yaml`` (the seven weights log-uniform in [0.1, 10], Optuna's
    TPE, ASHA over epochs, objective: validation rotation error), as many trials as fit ``--minutes`` (measured: the
@@ -27,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from ablation import BIN, CONFIG, ROOT, SWEEP_NAME, timed
+from ablation import BIN, CONFIG, ROOT, SWEEP_NAME, fill_caches, make_data, make_detector, timed
 
 from pico_dist.cli import positive_int
 from pico_dist.reports.ablation import CI_METRICS, contrast_result
@@ -35,6 +38,7 @@ from pico_dist.reports.verdict import METRIC_NAMES, difference
 from pico_dist.sweep.report import records_from_trials
 
 RESULTS = ROOT / "benchmarks" / "results" / "loss_weights"
+GRID_RESULTS = ROOT / "benchmarks" / "results" / "ablation"
 SEARCH = "loss-weights-LND"
 ARMS = {"searched": "lw-searched-LND", "paper": "lw-paper-LND"}  # arm -> its sweep's name
 PAPER_WEIGHTS = ["loss.weights.rotation=1.0"]  # configs/ablation.yaml weighs rotation 3; the preset's others are 1.0
@@ -74,15 +78,49 @@ def sweep_cmd(script: str, config: Path, name: str, out: Path, data: Path, resum
     return cmd + (["--resume"] if resume and (out / "sweeps" / name / "tune").is_dir() else [])
 
 
-def arm_records(out: Path) -> list[dict]:
-    """The rerun trials of both arms and the grid's ``full``, each record's preset renamed to its arm."""
+def grid_records(out: Path) -> tuple[list[dict], str]:
+    """The grid's records and where they came from: its sweep folder in ``out``, else the committed report's."""
+    sweep = out / "sweeps" / SWEEP_NAME
+    if (sweep / "trials.json").is_file():
+        return records_from_trials(json.loads((sweep / "trials.json").read_text()), sweep), str(sweep)
+    committed = GRID_RESULTS / "ablation_records.json"
+    return json.loads(committed.read_text()), str(committed.relative_to(ROOT))
+
+
+def arm_records(out: Path) -> tuple[list[dict], str]:
+    """The rerun trials of both arms and the grid's ``full``, each record's preset renamed to its arm; and where the
+    grid's came from."""
     records = []
-    for arm, name in {**ARMS, "config": SWEEP_NAME}.items():
+    for arm, name in ARMS.items():
         sweep = out / "sweeps" / name
-        for r in records_from_trials(json.loads((sweep / "trials.json").read_text()), sweep):
-            if r["preset"] == "full":
-                records.append({**r, "preset": arm})
-    return records
+        records += [
+            {**r, "preset": arm}
+            for r in records_from_trials(json.loads((sweep / "trials.json").read_text()), sweep)
+            if r["preset"] == "full"
+        ]
+    grid, source = grid_records(out)
+    return records + [{**r, "preset": "config"} for r in grid if r["preset"] == "full"], source
+
+
+def prepare(out: Path, parts: dict[str, float], resume: bool) -> tuple[Path, Path, str]:
+    """The data set, detector and caches the sweeps run on: ``make ablation``'s, or written here as it writes them.
+    Returns them and a line on where they came from."""
+    data, detector = out / "data", out / "detector" / "detector.pt"
+    if (out / "sweeps" / SWEEP_NAME / "trials.json").is_file():
+        return data, detector, f"make ablation's ({out})"
+    defaults = argparse.Namespace(train=600, test=100, test_occ=100, data_seed=0, config=str(CONFIG), overrides=[])
+    data = make_data(out, defaults, parts)
+    detector = make_detector(out, data, parts, resume)
+    fill_caches(out, data, defaults, parts)
+    ours = json.loads(detector.with_suffix(".json").read_text())["iou"]
+    grid = json.loads((GRID_RESULTS / "detector.json").read_text())["iou"]
+    gaps = {k: abs(ours[k]["mean_iou"] - grid[k]["mean_iou"]) for k in grid if k in ours}
+    same = max(gaps.values()) < 0.01
+    line = (
+        f"written here as make ablation writes them; detector mean IoU within {max(gaps.values()):.3f} of the "
+        f"grid's on every split ({'the same data set and detector' if same else 'NOT the grid’s detector'})"
+    )
+    return data, detector, line
 
 
 def compare(records: list[dict], draws: int = 10_000) -> list[dict]:
@@ -104,7 +142,7 @@ def compare(records: list[dict], draws: int = 10_000) -> list[dict]:
     return rows
 
 
-def markdown(rows: list[dict], weights: dict, sizing: dict, parts: dict) -> str:
+def markdown(rows: list[dict], weights: dict, sizing: dict, parts: dict, sources: dict) -> str:
     lines = [
         "# The loss-weight search at the ablation's budget: searched weights against the paper's",
         "",
@@ -112,7 +150,11 @@ def markdown(rows: list[dict], weights: dict, sizing: dict, parts: dict) -> str:
         + ", ".join(f"{k} {v:.3g}" for k, v in sorted(weights.items())),
         "",
         f"Search: {sizing['trials']} trials (sized to the budget: {sizing['seconds_per_epoch']:.1f} s per epoch, "
-        f"{sizing['asha_mean_epochs']:.1f} epochs per trial under ASHA on average).",
+        f"{sizing['asha_mean_epochs']:.1f} epochs per trial under ASHA on average)."
+        if "seconds_per_epoch" in sizing
+        else f"Search: {sizing['trials']} trials (given).",
+        "",
+        f"Data set and detector: {sources['data']}. The grid's `full` (the `config` arm): {sources['grid']}.",
         "",
         "Differences searched − paper (every weight 1.0) and searched − config (`configs/ablation.yaml`, the grid's "
         "`full`), mean over seeds, with the 95% interval of a paired two-stage bootstrap over seeds and test frames. "
@@ -144,19 +186,23 @@ def main() -> int:
     parser.add_argument("--commit-results", action="store_true")
     args = parser.parse_args()
     out = Path(args.out).resolve()
-    data, detector = out / "data", out / "detector" / "detector.pt"
-    if not (data / ".complete").is_file() or not detector.is_file():
-        raise SystemExit(f"{out}: no finished make ablation there (data/.complete, detector/detector.pt)")
     from pico_dist.train.config import load_config
 
-    epochs = load_config(CONFIG).train.epochs
-    n, sizing = trials_that_fit(out, args.minutes, 2, epochs)
+    has_grid = (out / "sweeps" / SWEEP_NAME / "trials.json").is_file()
+    if not has_grid and args.trials is None:
+        raise SystemExit(f"{out}: no make ablation grid there to size the search by; give --trials N")
+    if has_grid:
+        n, sizing = trials_that_fit(out, args.minutes, 2, load_config(CONFIG).train.epochs)
+    else:
+        n, sizing = args.trials, {}
     sizing["trials"] = n = args.trials if args.trials is not None else n
-    shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
+    out.mkdir(parents=True, exist_ok=True)
     env = {"MLFLOW_TRACKING_URI": f"sqlite:///{out / 'mlflow.db'}", "TQDM_DISABLE": "1"}
     parts_file = out / "loss_weights_parts.json"
     parts = json.loads(parts_file.read_text()) if args.resume and parts_file.is_file() else {}
     try:
+        data, detector, data_source = prepare(out, parts, args.resume)
+        shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
         search = sweep_cmd("loss_weights.py", CONFIG, SEARCH, out, data, args.resume)
         timed(parts, "search_s", search + ["--trials", str(n), "eval.at_end=false", *shared[2:]], env)
         best = out / "sweeps" / SEARCH / "best_loss_weights.yaml"
@@ -173,10 +219,12 @@ def main() -> int:
         parts_file.write_text(json.dumps(parts, indent=1))
     start = time.perf_counter()
     weights = load_config(best).loss.weights
-    rows = compare(arm_records(out))
+    records, grid_source = arm_records(out)
+    rows = compare(records)
     parts["compare_s"] = time.perf_counter() - start
-    (out / "loss_weights.md").write_text(markdown(rows, dict(weights), sizing, parts))
-    result = {"weights": dict(weights), "sizing": sizing, "parts_s": parts, "differences": rows}
+    sources = {"data": data_source, "grid": grid_source}
+    (out / "loss_weights.md").write_text(markdown(rows, dict(weights), sizing, parts, sources))
+    result = {"weights": dict(weights), "sizing": sizing, "sources": sources, "parts_s": parts, "differences": rows}
     (out / "loss_weights.json").write_text(json.dumps(result, indent=1))
     print((out / "loss_weights.md").read_text())
     if args.commit_results:
