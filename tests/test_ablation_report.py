@@ -382,11 +382,8 @@ def test_records_from_trials_read_the_trial_folders(tmp_path) -> None:
 
 
 @pytest.fixture
-def mlflow_uri(tmp_path):
-    from pico_dist.train.tracking import MlflowServer
-
-    with MlflowServer(tmp_path / "mlflow") as server:
-        yield server.uri
+def mlflow_uri(mlflow_postgres) -> str:
+    return mlflow_postgres.uri
 
 
 def log_sweep(uri: str, sweep: Path, rows: list[dict]) -> str:

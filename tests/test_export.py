@@ -23,7 +23,6 @@ from pico_dist.infer.session import ort_session, run_pose
 from pico_dist.infer.spec import read_spec
 from pico_dist.models import PICO
 from pico_dist.train.evaluate import load_trained_model
-from pico_dist.train.tracking import MlflowServer
 
 
 @pytest.mark.parametrize("rotation", ["9d", "6d"])
@@ -86,9 +85,9 @@ def test_int8_accuracy_change_is_measured_on_test(exported_model) -> None:
 
 
 @pytest.fixture
-def tracking(tmp_path):
-    with MlflowServer(tmp_path / "mlflow") as server:
-        yield server.uri
+def tracking(mlflow_postgres) -> str:
+    """A real MLflow server on PostgreSQL (its model registry included), the store of docker/ and k8s/."""
+    return mlflow_postgres.uri
 
 
 def _logged_run(client, exp_id: str, loss: float, checkpoint=None, parent: str | None = None) -> str:

@@ -19,7 +19,6 @@ from helpers import BIN, ROOT, free_port, run
 from pico_dist.io import atomic_link, atomic_write
 from pico_dist.sweep.space import ablation_space, loss_weight_space, parse_objective, trial_label
 from pico_dist.sweep.trial import BEST_IS_LAST, checkpoint_to_report, restore_checkpoint_folder
-from pico_dist.train.tracking import MlflowServer
 
 pytest.importorskip("ray")
 
@@ -39,9 +38,9 @@ def trial_dirs(sweep_dir: Path) -> list[Path]:
 
 
 @pytest.fixture
-def mlflow_uri(tmp_path):
-    with MlflowServer(tmp_path / "mlflow") as server:
-        yield server.uri
+def mlflow_uri(mlflow_postgres) -> str:
+    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/ (many trials write to it at once)."""
+    return mlflow_postgres.uri
 
 
 # --------------------------------------------------------------------------------------------- unit

@@ -13,13 +13,13 @@ from helpers import free_port, run, smoke_command
 
 from pico_dist.errors import TrackingUriError
 from pico_dist.losses import PRESETS
-from pico_dist.train.tracking import MlflowServer, check_tracking_uri, resolve_tracking_uri
+from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri
 
 
 @pytest.fixture
-def mlflow_server(tmp_path):
-    with MlflowServer(tmp_path / "mlflow") as server:
-        yield server.uri
+def mlflow_server(mlflow_postgres) -> str:
+    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/."""
+    return mlflow_postgres.uri
 
 
 def test_default_uri_is_an_absolute_sqlite_file(tmp_path, monkeypatch) -> None:

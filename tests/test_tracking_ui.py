@@ -34,8 +34,9 @@ SMOKE = ROOT / "configs" / "smoke.yaml"
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    with MlflowServer(tmp_path_factory.mktemp("mlflow")) as s:
+def server(postgres, tmp_path_factory):
+    """One real MLflow server on PostgreSQL for the module."""
+    with MlflowServer(tmp_path_factory.mktemp("mlflow"), backend_store_uri=postgres.database()) as s:
         yield s.uri
 
 
