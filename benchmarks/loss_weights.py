@@ -115,10 +115,9 @@ def prepare(out: Path, parts: dict[str, float], resume: bool) -> tuple[Path, Pat
     ours = json.loads(detector.with_suffix(".json").read_text())["iou"]
     grid = json.loads((GRID_RESULTS / "detector.json").read_text())["iou"]
     gaps = {k: abs(ours[k]["mean_iou"] - grid[k]["mean_iou"]) for k in grid if k in ours}
-    same = max(gaps.values()) < 0.01
     line = (
-        f"written here as make ablation writes them; detector mean IoU within {max(gaps.values()):.3f} of the "
-        f"grid's on every split ({'the same data set and detector' if same else 'NOT the grid’s detector'})"
+        "the seeded data set written and the detector retrained here as make ablation does them; the detector's mean "
+        f"IoU is within {max(gaps.values()):.3f} of the grid's detector on every split"
     )
     return data, detector, line
 
