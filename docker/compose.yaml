@@ -1,9 +1,11 @@
 # One machine: the MLflow tracking server (PostgreSQL backend store, MinIO as the S3 artifact store) and a trainer.
 # Secrets come from the environment or an untracked docker/.env (see .env.example); compose refuses to start
-# without them.
+# without them. The server lets in only its users (MLflow's basic-auth app: users and permissions in PostgreSQL);
+# the trainer logs in as MLFLOW_TRACKING_USERNAME, a user the admin creates once (README: "A server that lets in
+# only its users").
 #
 #   cp docker/.env.example docker/.env && $EDITOR docker/.env          # passwords; never committed
-#   docker compose -f docker/compose.yaml up -d --build mlflow         # UI: http://127.0.0.1:5000
+#   docker compose -f docker/compose.yaml up -d --build mlflow         # UI: http://127.0.0.1:5000 (log in)
 #   docker compose -f docker/compose.yaml run --rm trainer train --config configs/demo.yaml data.root=/data/demo
 #   docker compose -f docker/compose.yaml run --rm trainer sweep --smoke --tracking-uri http://mlflow:5000
 #   GPUs: add -f docker/compose.gpu.yaml to the `run` commands.
@@ -76,9 +78,16 @@ services:
       AWS_ACCESS_KEY_ID: ${MINIO_ROOT_USER:?set MINIO_ROOT_USER in docker/.env or the environment}
       AWS_SECRET_ACCESS_KEY: ${MINIO_ROOT_PASSWORD:?set MINIO_ROOT_PASSWORD in docker/.env or the environment}
       MLFLOW_SERVER_ALLOWED_HOSTS: "mlflow,mlflow:5000,localhost,localhost:5000,127.0.0.1,127.0.0.1:5000"
+      # basic auth (docker/mlflow-entrypoint.sh writes MLflow's auth config from these; it refuses an empty or
+      # default admin password). Users and permissions live beside the runs, in PostgreSQL.
+      MLFLOW_AUTH_ADMIN_USERNAME: ${MLFLOW_AUTH_ADMIN_USERNAME:?set MLFLOW_AUTH_ADMIN_USERNAME in docker/.env or the environment}
+      MLFLOW_AUTH_ADMIN_PASSWORD: ${MLFLOW_AUTH_ADMIN_PASSWORD:?set MLFLOW_AUTH_ADMIN_PASSWORD in docker/.env or the environment}
+      MLFLOW_FLASK_SERVER_SECRET_KEY: ${MLFLOW_FLASK_SERVER_SECRET_KEY:?set MLFLOW_FLASK_SERVER_SECRET_KEY in docker/.env or the environment}
+      MLFLOW_AUTH_DATABASE_URI: postgresql://mlflow@postgres:5432/mlflow
     command:
       - --host=0.0.0.0
       - --port=5000
+      - --app-name=basic-auth  # only its users: every request but /health needs a login
       - --backend-store-uri=postgresql://mlflow@postgres:5432/mlflow
       - --artifacts-destination=s3://mlflow
       - --serve-artifacts  # clients upload through the server: they need no S3 credentials
@@ -102,6 +111,8 @@ services:
         condition: service_healthy
     environment:
       MLFLOW_TRACKING_URI: http://mlflow:5000
+      MLFLOW_TRACKING_USERNAME: ${MLFLOW_TRACKING_USERNAME:?set MLFLOW_TRACKING_USERNAME in docker/.env or the environment}
+      MLFLOW_TRACKING_PASSWORD: ${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in docker/.env or the environment}
       PICO_CACHE_DIR: /cache  # pseudo-depth and the frame cache, shared by every run and sweep trial
     volumes:
       - ${PICO_DATA:-../data}:/data:ro

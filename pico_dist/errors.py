@@ -11,7 +11,8 @@ Expected errors are those of bad input or environment: `OSError` (missing files,
 (``DataError``, ``ConfigError``, ``CheckpointError`` and the library's argument checks) and `KeyError`. Anything
 else is a bug and keeps its traceback.
 
-Exit codes: 1 bad input (a malformed or unsupported tracking URI included: `TrackingUriError`); 2 a usage error
+Exit codes: 1 bad input (a malformed or unsupported tracking URI included: `TrackingUriError`; credentials that
+an MLflow server asks for and is not given or rejects: `TrackingAuthError`); 2 a usage error
 (argparse) or, for ``train.py`` and the sweep scripts, a config error (``config error: …``); 3 the MLflow tracking
 store that a valid URI names cannot be used (`TrackingUnavailable`: a server or database that does not answer within
 5 s, a sqlite folder that is not writable, a store that does not exist where runs are read), checked before any work.
@@ -41,6 +42,12 @@ class TrackingUnavailable(RuntimeError):
 class TrackingUriError(ValueError):
     """A tracking URI that cannot name a store here: an unsupported scheme (MLflow 3's file store included), a relative
     sqlite path, a malformed URI. Bad input: exit code 1."""
+
+
+class TrackingAuthError(TrackingUriError):
+    """An MLflow server that does not let this environment's user in: a login it asks for and is not given (401,
+    ``MLFLOW_TRACKING_USERNAME`` / ``MLFLOW_TRACKING_PASSWORD`` unset), credentials it rejects (401), or a user it
+    does not let write (403). Bad input, as a `TrackingUriError`: exit code 1 (`pico_dist.tracking.auth`)."""
 
 
 #: Exception types that are reported in one line (after the caller's own handlers).

@@ -1,8 +1,9 @@
 """k8s/, validated offline: `kubectl kustomize` renders both overlays; every core object passes kubernetes-validate
 (strict: no unknown fields); RayCluster and RayJob pass KubeRay's CRD schemas (vendored in tests/data/schemas, also
 strict); every pod is non-root, cannot escalate privileges, drops all capabilities, has requests and limits and
-pinned images; no Secret is in the repository; the RayJob runs the README's sweep command; the multi-node Job
-matches configs/accelerate/multi_node.yaml."""
+pinned images; no Secret is in the repository; the MLflow server runs MLflow's basic-auth app with its admin and
+CSRF key from a Secret, and every pod that logs to it logs in with credentials from a Secret; the RayJob runs the
+README's sweep command; the multi-node Job matches configs/accelerate/multi_node.yaml."""
 
 from __future__ import annotations
 
@@ -189,10 +190,59 @@ def test_credentials_come_from_secrets_that_the_repository_does_not_hold(overlay
         ("pico-postgres", "password"),
         ("pico-minio", "root-user"),
         ("pico-minio", "root-password"),
+        ("pico-mlflow-auth", "admin-username"),
+        ("pico-mlflow-auth", "admin-password"),
+        ("pico-mlflow-auth", "flask-secret-key"),
+        ("pico-mlflow-client", "username"),
+        ("pico-mlflow-client", "password"),
     }
     for path in (ROOT / "k8s").rglob("*.yaml"):
         text = path.read_text()
         assert "kind: Secret" not in text and not re.search(r"password:\s*\S", text, re.I), path
+        assert "password1234" not in text, f"{path}: MLflow's old default admin password"
+
+
+def _env(container: dict) -> dict[str, dict]:
+    """A container's env by name: ``{"value": ...}`` or ``{"secret": (name, key)}``."""
+    out = {}
+    for e in container.get("env", []):
+        ref = e.get("valueFrom", {}).get("secretKeyRef")
+        out[e["name"]] = {"secret": (ref["name"], ref["key"])} if ref else {"value": e.get("value")}
+    return out
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS)
+def test_the_mlflow_server_lets_in_only_its_users(overlay: str) -> None:
+    docs = render(overlay)
+    pod = one(docs, "Deployment", "pico-mlflow")["spec"]["template"]["spec"]
+    (container,) = pod["containers"]
+    # The image's entry point (docker/mlflow-entrypoint.sh: the auth config, then `mlflow server "$@"`).
+    dockerfile = (ROOT / "docker" / "mlflow.Dockerfile").read_text()
+    entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", dockerfile, re.M).group(1))
+    assert container["command"] == entry
+    assert "--app-name=basic-auth" in container["args"]
+    env = _env(container)
+    assert env["MLFLOW_AUTH_ADMIN_USERNAME"] == {"secret": ("pico-mlflow-auth", "admin-username")}
+    assert env["MLFLOW_AUTH_ADMIN_PASSWORD"] == {"secret": ("pico-mlflow-auth", "admin-password")}
+    assert env["MLFLOW_FLASK_SERVER_SECRET_KEY"] == {"secret": ("pico-mlflow-auth", "flask-secret-key")}
+    backend = next(a for a in container["args"] if a.startswith("--backend-store-uri=")).split("=", 1)[1]
+    assert env["MLFLOW_AUTH_DATABASE_URI"]["value"] == backend  # on PostgreSQL, beside the runs
+    names = list(env)  # $(PGUSER) expands only when PGUSER comes first
+    assert names.index("PGUSER") < names.index("MLFLOW_AUTH_DATABASE_URI")
+    config = env["MLFLOW_AUTH_CONFIG_PATH"]["value"]  # written at start: on a writable volume, not the root
+    mounts = [m["mountPath"] for m in container["volumeMounts"]]
+    assert container["securityContext"]["readOnlyRootFilesystem"] is True
+    assert any(config.startswith(m.rstrip("/") + "/") for m in mounts), (config, mounts)
+    # Every pod that logs to MLflow logs in: the Ray head and workers (the sweep's driver and trials), the Job.
+    clients = 0
+    for where, spec in (p for d in docs for p in pod_specs(d)):
+        for c in spec["containers"]:
+            env = _env(c)
+            if "MLFLOW_TRACKING_URI" in env:
+                clients += 1
+                assert env["MLFLOW_TRACKING_USERNAME"] == {"secret": ("pico-mlflow-client", "username")}, where
+                assert env["MLFLOW_TRACKING_PASSWORD"] == {"secret": ("pico-mlflow-client", "password")}, where
+    assert clients == 3  # ray head, ray workers, pico-train
 
 
 # ---------------------------------------------------------------------------------------------- what runs

@@ -1,7 +1,9 @@
 # The pico_dist stack on Kubernetes: KubeRay cluster + the ablation sweep, MLflow on PostgreSQL with MinIO
 # artifacts, and the multi-node `accelerate launch` training Job. Render an overlay, not the base:
 #   kubectl kustomize k8s/overlays/dev | kubectl apply -f -      (or: kubectl apply -k k8s/overlays/dev)
-# Needs: the KubeRay operator (CRDs ray.io/v1), Secrets pico-postgres and pico-minio (README; never in the repo).
+# Needs: the KubeRay operator (CRDs ray.io/v1), Secrets pico-postgres, pico-minio, pico-mlflow-auth (the MLflow
+# server's admin and CSRF key) and pico-mlflow-client (the user the Ray and training pods log in as) (README; never
+# in the repo).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: pico

@@ -70,6 +70,16 @@ spec:
               value: ""
             - name: MLFLOW_TRACKING_URI
               value: http://pico-mlflow:5000
+            - name: MLFLOW_TRACKING_USERNAME  # the server lets in only its users (k8s/base/mlflow.yaml)
+              valueFrom:
+                secretKeyRef:
+                  name: pico-mlflow-client
+                  key: username
+            - name: MLFLOW_TRACKING_PASSWORD
+              valueFrom:
+                secretKeyRef:
+                  name: pico-mlflow-client
+                  key: password
             - name: PICO_CACHE_DIR
               value: /shared/cache
           resources:

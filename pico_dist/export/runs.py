@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pico_dist.tracking.auth import explain_denied_writes
+
 CHECKPOINT_ARTIFACT = "checkpoints/best.pt"
 
 
@@ -110,7 +112,8 @@ def log_export(
     points, ``detector.onnx``) as artifacts under ``export/``; each pose graph in ``files`` (name -> path; ``pose``
     first) with MLflow's ONNX flavour (``onnx_<name>``, with those files as extra files, so that a registered version
     is a whole real-time folder), registered as ``model_name`` (INT8: ``<model_name>-int8``) with ``alias`` set on
-    the new version. Returns {registered name: version}."""
+    the new version. Returns {registered name: version}. A login the server refuses (401, 403) is one line
+    (`pico_dist.tracking.auth.explain_denied_writes`)."""
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per extra file otherwise
     import mlflow
     import onnx
@@ -119,7 +122,8 @@ def log_export(
     client = _client(tracking_uri)
     extra = [str(p) for p in sorted(model_dir.iterdir()) if p.suffix in (".json", ".npy") or p.name == "detector.onnx"]
     versions: dict[str, Any] = {}
-    with mlflow.start_run(run_id=run_id):
+    experiment = client.get_experiment(client.get_run(run_id).info.experiment_id).name
+    with explain_denied_writes(tracking_uri, experiment), mlflow.start_run(run_id=run_id):
         for path in extra:  # the pose graphs go in once, as models
             mlflow.log_artifact(path, artifact_path="export")
         mlflow.log_metrics(metrics)
