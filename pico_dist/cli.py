@@ -201,6 +201,41 @@ def _infer(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tracking_replay(args: argparse.Namespace) -> int:
+    """Send a run's tracking outbox (what its MLflow server did not get before the run ended) into MLflow."""
+    from pico_dist.tracking.outbox import outbox_folder, replay
+    from pico_dist.train.tracking import check_tracking_uri
+
+    folder = outbox_folder(args.dir)
+    source = "--tracking-uri" if args.tracking_uri else f"recorded in {folder}"
+    report = replay(folder, args.tracking_uri, check=lambda uri: check_tracking_uri(uri, source=source))
+    if not report.files:
+        print(f"nothing to replay in {folder}")
+        return 0
+    refused = f", {report.refused} refused by the server (warned above)" if report.refused else ""
+    earlier = f" ({report.already_sent} sent by an earlier replay)" if report.already_sent else ""
+    runs = ", ".join(f"{run_id} at {uri}" for run_id, uri in report.runs.items())
+    print(f"sent {report.sent} records from {len(report.files)} outbox files{earlier}{refused} to run {runs}")
+    return 0
+
+
+def _add_tracking_parsers(sub, common: argparse.ArgumentParser) -> None:
+    """``tracking replay``: the MLflow logging a run could not send (README "When the tracking server is down")."""
+    p = sub.add_parser("tracking", parents=[common], help="MLflow tracking: replay what a run could not send")
+    tracking = p.add_subparsers(dest="tracking_command", required=True)
+    p = tracking.add_parser(
+        "replay",
+        parents=[common],
+        help="send a run's tracking outbox (written when its MLflow server was down at the end) into MLflow; "
+        "replaying again sends nothing twice",
+    )
+    p.add_argument("dir", help="the run folder (train.output_dir) or its tracking-outbox/")
+    p.add_argument(
+        "--tracking-uri", default=None, help="send there instead of the tracking URI each record names (moved server)"
+    )
+    p.set_defaults(func=_tracking_replay)
+
+
 def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
     """train-detector, export and infer: the real-time path (README "The real-time path")."""
     p = sub.add_parser("train-detector", parents=[common], help="train the crop detector on the TRAIN masks' boxes")
@@ -337,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("root")
     p.set_defaults(func=_data_summary)
     _add_realtime_parsers(sub, common)
+    _add_tracking_parsers(sub, common)
     return parser
 
 

@@ -37,6 +37,7 @@ from pico_dist.io import atomic_link
 from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
+from pico_dist.tracking.outbox import OUTBOX_DIRNAME
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
@@ -490,6 +491,7 @@ def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
         cfg.tracking.parent_run_id,
         resolve_system_metrics(cfg.tracking.system_metrics, accelerator.device.type == "cuda") if tracking else None,
         cfg.tracking.system_metrics_interval_s,
+        outbox_dir=out_dir / OUTBOX_DIRNAME,  # what the server does not get by the end: `pico-dist tracking replay`
     )
     if accelerator.is_main_process:
         _start_tracking(cfg, run, resumed=run_id is not None)

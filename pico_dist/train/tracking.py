@@ -28,6 +28,8 @@ import numpy as np
 import requests
 
 from pico_dist.errors import TrackingUnavailable, TrackingUriError
+from pico_dist.tracking import auth
+from pico_dist.tracking.outbox import OUTBOX_DIRNAME, Outbox
 
 #: The experiment tag that MLflow 3's UI reads as the experiment's kind, and the kind of a training experiment.
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
@@ -98,21 +100,27 @@ def check_tracking_uri(
     `TrackingUnavailable` for a store that cannot be used: a server must answer its health check within
     ``timeout_s`` (MLflow itself retries for minutes), a database host must accept a connection within
     ``timeout_s``, a sqlite folder must be writable (``must_exist``: the file must exist, for a command that reads
-    runs). ``source`` says where the URI came from (`tracking_uri_source`)."""
+    runs). A server must also let this environment's user in (`pico_dist.tracking.auth.probe_login`: a server
+    started with ``--app-name basic-auth`` answers 401 without ``MLFLOW_TRACKING_USERNAME`` /
+    ``MLFLOW_TRACKING_PASSWORD`` or with wrong ones: `TrackingAuthError`, a `TrackingUriError`). ``source`` says
+    where the URI came from (`tracking_uri_source`)."""
     name = f"tracking URI {uri}" + (f" ({source})" if source else "")
     scheme = _scheme(uri)
     if scheme in ("http", "https"):
         health = uri.rstrip("/") + "/health"
         try:
-            r = requests.get(health, timeout=timeout_s)
+            r = requests.get(health, auth=auth.request_auth(), verify=auth.tls_verify(), timeout=timeout_s)
         except requests.RequestException as e:
             raise TrackingUnavailable(
                 f"MLflow tracking server {uri} cannot be reached ({type(e).__name__} within {timeout_s:g} s"
                 f"{f'; from {source}' if source else ''}); start it (e.g. `mlflow server --backend-store-uri "
                 "sqlite:///$PWD/mlflow.db`), fix MLFLOW_TRACKING_URI or set tracking.enabled=false"
             ) from e
+        if r.status_code == 401:  # a proxy in front of the server that guards every path
+            raise auth.login_error(uri)
         if r.status_code != 200:
             raise TrackingUnavailable(f"MLflow tracking server {uri}: {health} answered HTTP {r.status_code}")
+        auth.probe_login(uri, timeout_s)  # the health check needs no login; the runs do
     elif scheme == "sqlite":
         if not uri.startswith("sqlite:///"):
             raise TrackingUriError(f"{name}: a sqlite URI is sqlite:///<absolute path> (three slashes)")
@@ -284,7 +292,9 @@ class Tracker:
     every call a no-op. ``run_id`` continues an existing run (a resumed training); ``parent_run_id`` nests a new run
     under a parent (a sweep's trial under the sweep's run). ``system_metrics`` is ``log_system_metrics`` of
     ``mlflow.start_run`` (`resolve_system_metrics`), sampled every ``system_metrics_interval_s`` (None: MLflow's
-    10 s or ``$MLFLOW_SYSTEM_METRICS_SAMPLING_INTERVAL``)."""
+    10 s or ``$MLFLOW_SYSTEM_METRICS_SAMPLING_INTERVAL``). The run is created while its store answers; what is
+    logged after goes through an outbox (`pico_dist.tracking.outbox`) that outlives an outage, and ``outbox_dir``
+    (default ``./tracking-outbox``) gets what the store has not taken by `end`."""
 
     def __init__(
         self,
@@ -296,9 +306,11 @@ class Tracker:
         parent_run_id: str | None = None,
         system_metrics: bool | None = None,
         system_metrics_interval_s: float | None = None,
+        outbox_dir: str | Path | None = None,
     ):
         self.enabled = enabled
         self.run_id: str | None = None
+        self._outbox: Outbox | None = None  # the run's logging queue (`pico_dist.tracking.outbox`)
         self.experiment_id: str | None = None
         self.uri = resolve_tracking_uri(uri) if enabled else None
         if not enabled:
@@ -308,54 +320,68 @@ class Tracker:
 
         self._mlflow = mlflow
         mlflow.set_tracking_uri(self.uri)
-        mlflow.set_experiment(experiment_id=ensure_experiment(self.uri, experiment))
-        if system_metrics and system_metrics_interval_s is not None:
-            mlflow.set_system_metrics_sampling_interval(system_metrics_interval_s)
-        if run_id is not None:  # continue a resumed run
-            active = mlflow.start_run(run_id=run_id, log_system_metrics=system_metrics)
-        else:
-            active = mlflow.start_run(run_name=run_name, parent_run_id=parent_run_id, log_system_metrics=system_metrics)
+        with auth.explain_denied_writes(self.uri, experiment):  # a 403 (no EDIT permission): one line
+            mlflow.set_experiment(experiment_id=ensure_experiment(self.uri, experiment))
+            if system_metrics and system_metrics_interval_s is not None:
+                mlflow.set_system_metrics_sampling_interval(system_metrics_interval_s)
+            if run_id is not None:  # continue a resumed run
+                active = mlflow.start_run(run_id=run_id, log_system_metrics=system_metrics)
+            else:
+                active = mlflow.start_run(
+                    run_name=run_name, parent_run_id=parent_run_id, log_system_metrics=system_metrics
+                )
         self.run_id, self.experiment_id = active.info.run_id, active.info.experiment_id
+        self._outbox = Outbox(self.uri, self.run_id, Path(outbox_dir or Path.cwd() / OUTBOX_DIRNAME)).start()
+
+    # Params, tags, metrics, dataset inputs, images, artifacts and the run's end go through the run's outbox
+    # (`pico_dist.tracking.outbox.Outbox`): queued in this process and sent, in order, by its thread, so that a
+    # training step never waits on the server and an outage costs no record (`end` writes what could not be sent
+    # to ``outbox_dir`` for `pico-dist tracking replay`).
 
     def log_params(self, params: dict[str, Any]) -> None:
-        if self.enabled:
-            self._mlflow.log_params({k: ("None" if v is None else str(v)[:500]) for k, v in params.items()})
+        if self._outbox is not None:
+            self._outbox.log(params={k: ("None" if v is None else str(v)[:500]) for k, v in params.items()})
 
     def set_tags(self, tags: dict[str, Any]) -> None:
-        if self.enabled:
-            self._mlflow.set_tags({k: str(v) for k, v in tags.items()})
+        if self._outbox is not None:
+            self._outbox.log(tags={k: str(v) for k, v in tags.items()})
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
-        if self.enabled:
+        """``metrics`` at ``step``, stamped now (NaN values left out, ``@`` written ``_``)."""
+        if self._outbox is not None:
             clean = {k.replace("@", "_"): float(v) for k, v in metrics.items() if v == v}  # drop NaN
-            self._mlflow.log_metrics(clean, step=step)
+            self._outbox.log(metrics=clean, step=step)
 
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
-        if self.enabled and Path(path).exists():
-            self._mlflow.log_artifact(str(path), artifact_path=artifact_path)
+        """The file at ``path``, as it is when sent (the outbox sends it after what was logged before)."""
+        if self._outbox is not None and Path(path).exists():
+            self._outbox.log_artifact(path, artifact_path)
 
     def log_dataset(
         self, name: str, digest: str, source: str | Path, context: str, tags: dict[str, Any] | None = None
     ) -> None:
         """A dataset input of the run (the UI's Dataset column): ``name`` (``LND/TRAIN``), ``digest`` (e.g.
         `pico_dist.data.digest.split_digest`), ``source`` (a local path), ``context`` (``training`` /
-        ``evaluation``) and extra input tags."""
-        if not self.enabled:
+        ``evaluation``) and extra input tags. A duplicate-key answer (two trials inserting the same split at once:
+        `retry_on_duplicate_key`) is sent again by the outbox."""
+        if self._outbox is None:
             return
         from mlflow.data.dataset_source_registry import resolve_dataset_source
         from mlflow.data.meta_dataset import MetaDataset
+        from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
 
         with warnings.catch_warnings():  # a local path matches two equivalent registered sources
             warnings.simplefilter("ignore", UserWarning)
             src = resolve_dataset_source(str(Path(source).resolve()))
-        dataset = MetaDataset(src, name=name, digest=digest)
-        input_tags = {k: str(v) for k, v in (tags or {}).items()}
-        retry_on_duplicate_key(lambda: self._mlflow.log_input(dataset, context=context, tags=input_tags))
+        entity = MetaDataset(src, name=name, digest=digest)._to_mlflow_entity()  # what mlflow.log_input sends
+        fields = ("name", "digest", "source_type", "source", "schema", "profile")
+        input_tags = {**{k: str(v) for k, v in (tags or {}).items()}, MLFLOW_DATASET_CONTEXT: context}
+        self._outbox.log_dataset({f: getattr(entity, f) for f in fields}, input_tags)
 
     def log_image(self, image: np.ndarray, key: str, step: int) -> None:
         """An image (H,W,3) uint8 RGB under ``key`` at ``step`` (the run's Images tab, with a step slider)."""
-        if self.enabled:
-            self._mlflow.log_image(image, key=key, step=step)
+        if self._outbox is not None:
+            self._outbox.log_image(image, key, step)
 
     def browse_lines(self, what: str = "run") -> list[str]:
         """`browse_lines` of this run (call before `end`); empty when tracking is off."""
@@ -371,9 +397,33 @@ class Tracker:
             self.end("FAILED")
 
     def end(self, status: str = "FINISHED") -> None:
+        """End the run with ``status``, after everything logged before: the outbox sends it last and waits for the
+        server up to ``$PICO_TRACKING_FLUSH_TIMEOUT_S`` (30 s), then writes what is left to its folder, with a
+        warning line saying how to replay it."""
         if self.enabled and self.run_id is not None:
-            self._mlflow.end_run(status=status)
+            _detach_fluent_run(self.run_id)
+            if self._outbox is not None:
+                self._outbox.terminate(status)
+                self._outbox.close()
+                self._outbox = None
             self.run_id = None
+
+
+def _detach_fluent_run(run_id: str) -> None:
+    """`mlflow.end_run` without its ``set_terminated`` call (the outbox sends the run's end): ``run_id`` leaves
+    MLflow's active-run stack, and its system-metrics monitor stops. Otherwise MLflow's own exit handler would end
+    the run FINISHED again, through the network, waiting out its retries when the server is down."""
+    from mlflow.environment_variables import MLFLOW_RUN_ID
+    from mlflow.tracking import fluent
+
+    stack = fluent._active_run_stack.get()
+    if stack and stack[-1].info.run_id == run_id:
+        MLFLOW_RUN_ID.unset()
+        stack.pop()
+        fluent._last_active_run_id.set(run_id)
+    monitor = fluent.run_id_to_system_metrics_monitor.pop(run_id, None)
+    if monitor is not None:
+        monitor.finish()
 
 
 class MlflowServer:
@@ -427,7 +477,9 @@ class MlflowServer:
             *self.extra_args,
         ]
         self._log = open(self.root / "mlflow-server.log", "w")  # noqa: SIM115 - closed in stop()
-        env = {**os.environ, **self.env}
+        # MLflow 3's job runner (GenAI scorers: a runner and 5+ Huey consumer processes) is of no use to tracking,
+        # and each of its processes imports MLflow at start-up; off unless the caller's environment turns it on.
+        env = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false", **os.environ, **self.env}
         self._proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, cwd=self.root, env=env)
         if while_starting is not None:
             try:
