@@ -6,8 +6,14 @@ Ray: ``address=None`` starts a local Ray (``num_cpus`` of this machine, or fewer
 MLflow: trials are separate processes, so they log through a tracking server, never to one sqlite file at once.
 When ``$MLFLOW_TRACKING_URI`` (or the given URI) is an http(s) server it is used; otherwise the sweep starts a local
 ``mlflow server`` on the sqlite file the training would have used (`resolve_tracking_uri`), so the sweep's runs sit
-beside the others. One parent run per sweep (its id kept in ``sweep.json`` so ``--resume`` continues it); each
-trial is a child run.
+beside the others; a watchdog process stops that server should the driver die without stopping it (SIGKILL, OOM).
+One parent run per sweep (its id kept in ``sweep.json`` so ``--resume`` continues it, and found by its ``sweep_id``
+tag should the driver have died before writing it); each trial is a child run.
+
+A driver killed mid-sweep (``--resume`` then continues it): trials Tune had not yet saved as finished are run again
+and report the metrics they finished with (`pico_dist.sweep.trial.DONE_MARKER`), trials that were running
+continue from their last checkpoint and MLflow run, and each trial keeps one child run
+(`pico_dist.sweep.trial.supersede_earlier_runs`).
 
 Layout of ``<out_root>/<name>/``: ``sweep.json`` (options, parent run), ``tune/`` (Tune's experiment state,
 restorable), ``trials/<trial_id>/`` (each trial's run: checkpoints, eval, history, trial.json), ``trials.json``
@@ -18,6 +24,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -26,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pico_dist.io import atomic_write
 from pico_dist.sweep.preflight import check_trial_data, trial_configs
 from pico_dist.sweep.trial import TrialSpec, run_trial
 from pico_dist.train.run_names import sweep_run_name
@@ -114,24 +123,101 @@ def tracking_server(uri: str | None, while_starting: Callable[[], None] = lambda
     if not resolved.startswith("sqlite:///"):
         raise ValueError(f"tracking URI {resolved}: a sweep needs an http(s) server or a sqlite:/// store to serve")
     db = Path(resolved.removeprefix("sqlite:///"))
-    server = MlflowServer(db.parent, backend_store_uri=resolved).start(while_starting)
+    server = MlflowServer(db.parent, backend_store_uri=resolved)  # without MLflow 3's job runner (MlflowServer)
+    with ExitStack() as watched:
+
+        def starting() -> None:
+            # The server's process exists now (MlflowServer.start launched it before calling this).
+            watched.enter_context(server_watchdog(server._proc.pid))
+            while_starting()
+
+        server.start(starting)
+        try:
+            yield server.uri, f"mlflow ui --backend-store-uri {resolved}"
+        finally:
+            server.stop()
+
+
+#: The watchdog `server_watchdog` runs (``python -c``; argv: the server's pid and start time): it blocks on its
+#: stdin, a pipe from the driver, which reaches its end when the driver closes it or dies; then, if the server
+#: still runs (the same process: its start time matches), it stops the server and every process under it.
+_WATCHDOG = """
+import signal, sys
+import psutil
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the driver stops the server itself
+pid, started = int(sys.argv[1]), float(sys.argv[2])
+sys.stdin.buffer.read()
+try:
+    server = psutil.Process(pid)
+    if abs(server.create_time() - started) > 1e-3:
+        sys.exit(0)
+    procs = [server, *server.children(recursive=True)]
+except psutil.NoSuchProcess:
+    sys.exit(0)
+for p in procs:
     try:
-        yield server.uri, f"mlflow ui --backend-store-uri {resolved}"
+        p.terminate()
+    except psutil.NoSuchProcess:
+        pass
+_, alive = psutil.wait_procs(procs, timeout=15)
+for p in alive:
+    try:
+        p.kill()
+    except psutil.NoSuchProcess:
+        pass
+"""
+
+
+@contextmanager
+def server_watchdog(pid: int) -> Iterator[subprocess.Popen]:
+    """A watchdog process that stops the server ``pid`` (and its children) once this process is gone: on leaving
+    the block (the server stopped already: it does nothing) or when this process dies without leaving it (SIGKILL,
+    OOM: the server would otherwise outlive the driver and keep its port and store)."""
+    import psutil
+
+    started = psutil.Process(pid).create_time()
+    cmd = [sys.executable, "-c", _WATCHDOG, str(pid), repr(started)]
+    watchdog = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    try:
+        yield watchdog
     finally:
-        server.stop()
+        watchdog.stdin.close()
+        try:
+            watchdog.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            watchdog.kill()
 
 
-def start_parent_run(uri: str, experiment: str, name: str, run_id: str | None, tags: dict[str, str]) -> str:
-    """The sweep's parent MLflow run (a new one, or ``run_id`` continued); returns its id. Not left active."""
+def start_parent_run(
+    uri: str, experiment: str, name: str, run_id: str | None, tags: dict[str, str], resume: bool = False
+) -> str:
+    """The sweep's parent MLflow run (a new one, or ``run_id`` continued; with ``resume`` and no ``run_id``, the
+    run tagged with this ``sweep_id`` if there is one: the driver died before it wrote ``sweep.json``); returns its
+    id. Not left active."""
     from mlflow import MlflowClient
 
     client = MlflowClient(uri)
+    if run_id is None and resume:
+        run_id = find_parent_run(uri, experiment, tags["sweep_id"])
     if run_id is not None:
         client.update_run(run_id, status="RUNNING")
         return run_id
     exp_id = ensure_experiment(uri, experiment)
     run = client.create_run(exp_id, run_name=name, tags={"sweep": "true", **tags})
     return run.info.run_id
+
+
+def find_parent_run(uri: str, experiment: str, sweep_id: str) -> str | None:
+    """The first parent run of the sweep ``sweep_id`` in ``experiment`` (None when there is none)."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    if exp is None:
+        return None
+    query = f"tags.sweep = 'true' and tags.sweep_id = '{sweep_id}'"
+    runs = client.search_runs([exp.experiment_id], query, order_by=["attributes.start_time ASC"], max_results=1)
+    return runs[0].info.run_id if runs else None
 
 
 # ---------------------------------------------------------------------------------------------- ray and tune
@@ -270,6 +356,10 @@ def run_sweep(
     state_file = sweep_dir / "sweep.json"
     previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
     sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
+    # The sweep's id first (its parent run is tagged with it), before a server, Ray or a run starts: a driver killed
+    # from here on leaves a sweep.json that --resume continues.
+    state = {**previous, "sweep_id": sweep_id, "options": asdict(opts)}
+    write_state(state_file, state)
     ray_session = ExitStack()  # disconnects from Ray at the end when this sweep connected (stops a local Ray)
 
     def start_ray() -> None:
@@ -278,10 +368,11 @@ def run_sweep(
 
     with ray_session, tracking_server(opts.tracking_uri, start_ray) as (uri, _):
         parent_name, tags = sweep_run_name(opts.name, param_space), {**opts.tags, "sweep_id": sweep_id}
-        parent = start_parent_run(uri, opts.experiment, parent_name, previous.get("parent_run_id"), tags)
+        parent = start_parent_run(
+            uri, opts.experiment, parent_name, previous.get("parent_run_id"), tags, resume=opts.resume
+        )
+        write_state(state_file, {**state, "parent_run_id": parent, "tracking_uri": uri})  # before any trial starts
         browse = "\n".join(sweep_browse_lines(resolve_tracking_uri(opts.tracking_uri), uri, parent, sweep_id))
-        state = {"sweep_id": sweep_id, "parent_run_id": parent, "tracking_uri": uri, "options": asdict(opts)}
-        state_file.write_text(json.dumps(state, indent=1, default=str))
         spec = TrialSpec(
             config=str(Path(opts.config).resolve()),
             overrides=tuple(opts.overrides),
@@ -311,6 +402,12 @@ def run_sweep(
             _end_parent(uri, parent, status)
     result.wall_s = time.perf_counter() - start
     return result
+
+
+def write_state(path: Path, state: dict[str, Any]) -> None:
+    """Write ``sweep.json`` atomically: a driver killed meanwhile leaves the previous one whole."""
+    text = json.dumps(state, indent=1, default=str)
+    atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def sweep_browse_lines(store: str, uri: str, parent_run_id: str, sweep_id: str) -> list[str]:

@@ -13,7 +13,15 @@ Train sets up torch.distributed; the Accelerator joins it, ``cpu=True`` on CPU-o
 The last report of a finished trial carries its test metrics (``test/<SPLIT>/<metric>``, the headline's crop boxes;
 ``test_mask/<SPLIT>/<metric>``, the mask boxes) and ``done_epochs``.
 ``trial.json`` in the trial's folder records the attempt's pid, node and host (the tests kill and place trials by
-it).
+it); ``attempts.jsonl`` one line per event of every attempt (``start``, each ``epoch`` trained, ``done``,
+``skipped``), so that a retried or resumed trial shows which epochs it trained and which it continued.
+
+A trial that ran to its end writes ``trial_done.json`` (its final metrics) before it reports them: restarted
+after that (its sweep's driver died before Tune saved the trial as finished, and ``--resume`` runs it again), it
+reports the same metrics again instead of training and evaluating a second time. Each trial has one MLflow child
+run: a resumed attempt continues the run its checkpoint names; an attempt that starts from epoch 0 again deletes
+the run of the attempt it replaces (tagged ``superseded``, KILLED), and every run is created with its
+``trial_id`` and ``sweep_id`` tags (``$MLFLOW_RUN_CONTEXT``), so that no run of the trial goes untagged.
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ import os
 import shutil
 import socket
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -161,32 +171,115 @@ def _final_metrics(result) -> dict[str, float]:
     return out
 
 
+#: In a trial's folder: its final metrics, written once it ran to its end (a restarted finished trial reports them).
+DONE_MARKER = "trial_done.json"
+#: In a trial's folder: one JSON line per event of every attempt (`log_attempt_event`).
+ATTEMPTS_LOG = "attempts.jsonl"
+
+
+def log_attempt_event(out_dir: Path, event: str, **fields: Any) -> None:
+    """Append ``{"event", "pid", "time", **fields}`` to the trial's `ATTEMPTS_LOG` (one short write, in append
+    mode: the lines of attempts that were killed stay whole)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    line = json.dumps({"event": event, "pid": os.getpid(), "time": time.time(), **fields}, default=str) + "\n"
+    with open(out_dir / ATTEMPTS_LOG, "a", encoding="utf-8") as f:
+        f.write(line)
+
+
+def read_attempt_events(out_dir: Path) -> list[dict[str, Any]]:
+    """The events of `log_attempt_event`, oldest first (none when the trial never started)."""
+    path = Path(out_dir) / ATTEMPTS_LOG
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
 def run_trial(params: dict[str, Any], spec: TrialSpec) -> None:
-    """The Tune function trainable: one `train` run with ``params`` on top of ``spec``."""
+    """The Tune function trainable: one `train` run with ``params`` on top of ``spec`` (or, when the trial already
+    ran to its end, its final metrics reported again: `DONE_MARKER`)."""
     from ray import tune
 
     trial_id = tune.get_context().get_trial_id()
     out_dir = Path(spec.sweep_dir) / "trials" / trial_id
+    done = out_dir / DONE_MARKER
+    if done.is_file():
+        log_attempt_event(out_dir, "skipped", reason=f"{DONE_MARKER}: the trial already ran to its end")
+        tune.report(json.loads(done.read_text())["metrics"], checkpoint=None)
+        return
     restored = _restore_tune_checkpoint(out_dir / "checkpoints")
     _write_trial_json(out_dir, trial_id, params, restored)
+    last = out_dir / "checkpoints" / "last.pt"
+    log_attempt_event(out_dir, "start", resumed_from_checkpoint=last.is_file(), restored_from_tune=restored)
+    if spec.tracking_uri and spec.parent_run_id:
+        supersede_earlier_runs(spec.tracking_uri, spec.parent_run_id, trial_id, last)
     overrides = trial_overrides(spec, params, out_dir, trial_id)
+    run_tags = {"trial_id": trial_id, "sweep_id": spec.sweep_id}
     if spec.workers_per_trial > 1:
-        _run_distributed(overrides, spec, out_dir)
+        _run_distributed(overrides, spec, out_dir, run_tags)
     else:
-        _train_and_report(spec.config, overrides, spec.checkpoint_every, spec.objective, report=tune.report)
+        _train_and_report(
+            spec.config, overrides, spec.checkpoint_every, spec.objective, report=tune.report, run_tags=run_tags
+        )
+
+
+def _checkpoint_run_id(last: Path) -> tuple[bool, str | None]:
+    """(whether ``last`` could be read, the MLflow run id it was logging to). Memory-mapped: the weights are not
+    read."""
+    import torch
+
+    try:
+        ckpt = torch.load(last, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # noqa: BLE001 - a torn or foreign file: `train` reports it in its own words
+        return False, None
+    return True, ckpt.get("mlflow_run_id") if isinstance(ckpt, dict) else None
+
+
+def supersede_earlier_runs(uri: str, parent_run_id: str, trial_id: str, last: Path) -> list[str]:
+    """Delete the child runs of this trial that the attempt starting now replaces: every earlier one when it starts
+    from epoch 0 (no ``last`` checkpoint), all but the checkpoint's run when it resumes. Each is tagged
+    ``superseded``, ended KILLED if it was still RUNNING (its process died), then deleted, so that the trial keeps
+    one child run. Returns their ids."""
+    from mlflow import MlflowClient
+
+    keep = None
+    if last.is_file():
+        readable, keep = _checkpoint_run_id(last)
+        if not readable:
+            return []  # keep everything: the resumed run cannot be told apart
+    client = MlflowClient(uri)
+    experiment_id = client.get_run(parent_run_id).info.experiment_id
+    query = f"tags.mlflow.parentRunId = '{parent_run_id}' and tags.trial_id = '{trial_id}'"
+    ids = [r.info.run_id for r in client.search_runs([experiment_id], query, max_results=1000)]
+    ids = [run_id for run_id in ids if run_id != keep]
+    for run_id in ids:
+        client.set_tag(run_id, "superseded", "an earlier attempt of this trial; the trial started again from epoch 0")
+        if client.get_run(run_id).info.status == "RUNNING":
+            client.set_terminated(run_id, status="KILLED")
+        client.delete_run(run_id)
+    return ids
 
 
 def _train_and_report(
-    config: str, overrides: list[str], checkpoint_every: int, objective: dict[str, float] | None, report
+    config: str,
+    overrides: list[str],
+    checkpoint_every: int,
+    objective: dict[str, float] | None,
+    report,
+    run_tags: dict[str, str] | None = None,
+    main: bool = True,
 ) -> None:
     """`train` with an ``on_epoch_end`` that calls ``report(metrics, checkpoint=...)``: ``tune.report`` in a
-    single-process trial, ``ray.train.report`` on every worker of a distributed one (rank 0 with the checkpoint)."""
+    single-process trial, ``ray.train.report`` on every worker of a distributed one (rank 0 with the checkpoint).
+    ``run_tags``: tags the MLflow run is created with; ``main``: this is the rank that writes the trial's
+    `ATTEMPTS_LOG` and `DONE_MARKER`."""
     from ray.tune import Checkpoint
 
+    from pico_dist.io import atomic_write
     from pico_dist.train.config import load_config
     from pico_dist.train.loop import EpochEnd, train
 
     cfg = load_config(config, overrides)
+    out_dir = Path(cfg.train.output_dir)
     _reset_accelerate_state()
 
     def on_epoch_end(e: EpochEnd) -> None:
@@ -196,15 +289,39 @@ def _train_and_report(
         due = checkpoint_every > 0 and ((e.epoch + 1) % checkpoint_every == 0 or e.stopping)
         reported = checkpoint_to_report(e.checkpoint_dir) if due and e.is_main_process else None
         checkpoint = Checkpoint.from_directory(str(reported)) if reported else None
+        if main and e.is_main_process:  # after the epoch's checkpoint is written
+            log_attempt_event(out_dir, "epoch", epoch=e.epoch)
         report(metrics, checkpoint=checkpoint)
 
     start = time.perf_counter()
-    result = train(cfg, on_epoch_end=on_epoch_end)
+    with _run_context(run_tags or {}):
+        result = train(cfg, on_epoch_end=on_epoch_end)
     final = {**_final_metrics(result), "train_s": time.perf_counter() - start}
     if objective:  # the best epoch's value, so that a search that reads the last result sees the run's best
         best = {k.removeprefix("best/"): v for k, v in final.items() if k.startswith("best/")}
         final["objective"] = objective_value(objective, best)
+    if main:
+        marker = json.dumps({"metrics": final, "pid": os.getpid(), "time": time.time()}, indent=1)
+        atomic_write(out_dir / DONE_MARKER, lambda f: f.write(marker.encode()))
+        log_attempt_event(out_dir, "done", epochs=len(result.history))
     report(final, checkpoint=None)
+
+
+@contextmanager
+def _run_context(tags: dict[str, str]) -> Iterator[None]:
+    """``$MLFLOW_RUN_CONTEXT`` set to ``tags`` meanwhile: MLflow creates a new run with them (a reused Tune actor runs
+    several trials in one process, so the variable is put back afterwards)."""
+    name = "MLFLOW_RUN_CONTEXT"
+    before = os.environ.get(name)
+    if tags:
+        os.environ[name] = json.dumps(tags)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
 
 
 def _reset_accelerate_state() -> None:
@@ -222,11 +339,17 @@ def _worker_loop(config: dict[str, Any]) -> None:
     import ray.train
 
     _train_and_report(
-        config["config"], config["overrides"], config["checkpoint_every"], config["objective"], report=ray.train.report
+        config["config"],
+        config["overrides"],
+        config["checkpoint_every"],
+        config["objective"],
+        report=ray.train.report,
+        run_tags=config["run_tags"],
+        main=ray.train.get_context().get_world_rank() == 0,
     )
 
 
-def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path) -> None:
+def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path, run_tags: dict[str, str]) -> None:
     """A trial with several workers: a Ray Train V2 `TorchTrainer` launched from this Tune trial."""
     import ray.train
     from ray.train.torch import TorchTrainer
@@ -241,6 +364,7 @@ def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path) -> No
             "overrides": overrides,
             "checkpoint_every": spec.checkpoint_every,
             "objective": spec.objective,
+            "run_tags": run_tags,
         },
         scaling_config=ray.train.ScalingConfig(
             num_workers=spec.workers_per_trial, use_gpu=use_gpu, resources_per_worker=resources
