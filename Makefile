@@ -45,10 +45,10 @@ ablation: $(STAMP)
 	$(BIN)/python benchmarks/ablation.py --out $(ABLATION_OUT) $(if $(RESUME),--resume) --commit-results
 
 # The loss-weight search at the same budget (after `make ablation`, on its data): TPE + ASHA for 60 minutes
-# (MINUTES=N: another search budget), then the best weights against the paper's over 3 seeds.
+# (MINUTES=N: another search budget; TRIALS=N: that many trials), then the best weights against the paper's over 3 seeds.
 loss-weights: $(STAMP)
 	$(BIN)/python benchmarks/loss_weights.py --out $(ABLATION_OUT) $(if $(RESUME),--resume) \
-	  $(if $(MINUTES),--minutes $(MINUTES)) --commit-results
+	  $(if $(MINUTES),--minutes $(MINUTES)) $(if $(TRIALS),--trials $(TRIALS)) --commit-results
 
 test: $(STAMP)
 	$(BIN)/ruff check pico_dist tests benchmarks train.py
