@@ -1,10 +1,15 @@
 """The paper's ablation (Table 2) as a Ray Tune grid: presets × tools × seeds, each trial `train.py`'s training.
 
     python sweeps/ablation.py --data /data/SurgRIPE [--config configs/paper.yaml] [section.key=value ...]
-    python sweeps/ablation.py --address auto --data /data/SurgRIPE          # on a running Ray cluster
-    ray submit sweeps/cluster.yaml sweeps/ablation.py -- --address auto --data /data/SurgRIPE
+    python sweeps/ablation.py --address auto --data /data/SurgRIPE --tracking-uri URI   # on a running Ray cluster
+    ray submit sweeps/cluster-onprem.yaml sweeps/ablation.py -- --address auto --data /data/SurgRIPE --tracking-uri URI
+                                      # on the cluster `ray up` started (sweeps/cluster.yaml: the AWS one)
     python sweeps/ablation.py --smoke                    # 6 presets × LND × 1 seed, CPU, minutes
     python sweeps/ablation.py --resume --name NAME --data ...              # continue an interrupted sweep
+
+URI: an MLflow server (http://HOST:PORT) every node reaches. The package is the installed one (`ray submit` runs a
+copy of this file from the head's home); --data, --out and --config are paths on the machine the driver runs on (the
+head, under `ray submit`).
 
 Writes runs/sweeps/<name>/ (trials, Tune state, trials.json, ablation.md/.csv/.png) and one MLflow parent run
 with a child run per trial. Every trial's config and data are checked before Ray or MLflow start. Exit codes: 0
@@ -19,17 +24,19 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # `ray submit` runs this file from a temporary folder
-
-from pico_dist.cli import positive_int  # noqa: E402
-from pico_dist.sweep.cli import (  # noqa: E402
+from pico_dist.cli import positive_int
+from pico_dist.sweep.cli import (
     add_common_arguments,
     options_from,
     outcome,
     prepare_smoke_data,
     run_sweep_command,
 )
+
+#: The repository this script sits in (configs/ beside sweeps/), where the default configs are looked for when the
+#: installed package's project has none (the image: the package in the venv, the scripts and configs in /app). The
+#: package itself is always the installed one: `ray submit` runs a copy of this file from the head's home.
+SCRIPT_REPO = Path(__file__).resolve().parents[1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
     from pico_dist.sweep.report import log_report, records_from_trials, write_report
     from pico_dist.sweep.space import ABLATION_PRESETS, ablation_space
 
-    opts = options_from(args, ROOT)
+    opts = options_from(args, SCRIPT_REPO)
     presets = args.presets or list(ABLATION_PRESETS)
     tools = args.tools or (["LND"] if args.smoke else ["LND", "MBF"])
     seeds = list(range(args.seeds if args.seeds is not None else (1 if args.smoke else 3)))

@@ -1,13 +1,16 @@
 # Ray cluster launcher config for the sweeps (AWS; other providers change `provider` and `node_config` only).
+# Written by sweeps/cluster_files.py (edit it, then `python sweeps/cluster_files.py`): do not edit here.
 #
-#   ray up sweeps/cluster.yaml                       # head node; GPU workers are added as trials need them
+#   ray get-auth-token --generate                    # once, where you run `ray up`: the cluster's token
+#   ray up -y sweeps/cluster.yaml                    # head node; GPU workers are added as trials need them
 #   ray submit sweeps/cluster.yaml sweeps/ablation.py -- --address auto --data /data/SurgRIPE \
 #       --storage s3://my-bucket/pico-sweeps --tracking-uri http://mlflow.internal:5000
-#   ray down sweeps/cluster.yaml
+#   ray down -y sweeps/cluster.yaml
 #
 # Every node runs the training image built from docker/Dockerfile (the project and its pinned dependencies):
 # push it to a registry the nodes can pull from and set `docker.image` below. Multi-node trials need shared
-# storage for Tune's checkpoints (--storage s3://... or an NFS path) and a reachable MLflow server.
+# storage for Tune's checkpoints (--storage s3://... or an NFS path) and a reachable MLflow server. The same
+# token, start commands and checks as sweeps/cluster-onprem.yaml (the lab machines' file).
 cluster_name: pico-sweeps
 max_workers: 8
 upscaling_speed: 1.0
@@ -54,22 +57,25 @@ available_node_types:
 
 head_node_type: head
 
-file_mounts: {}
+# The cluster's Ray token (generated where `ray up` runs) on every node.
+file_mounts:
+  ~/.ray/auth_token: ~/.ray/auth_token
 cluster_synced_files: []
 file_mounts_sync_continuously: false
-rsync_exclude: ["**/.git", "**/.venv", "data/", "runs/"]
+rsync_exclude: ["**/.git", "**/.venv", "**/__pycache__", "data/", "runs/"]
 rsync_filter: [".gitignore"]
 
 initialization_commands: []
-# The image already holds the project; these only check it (and the data mount) on every node.
+# The image already holds the project; these turn token auth on and check the project on every node.
 setup_commands:
-  - python -c "import pico_dist, ray, torch; print('pico_dist', pico_dist.__file__, 'ray', ray.__version__, 'torch', torch.__version__)"
+  - grep -qxF 'export RAY_AUTH_MODE=token' ~/.bashrc || echo 'export RAY_AUTH_MODE=token' >> ~/.bashrc
+  - python -c "import pico_dist, ray, torch; assert pico_dist.__file__, 'a folder pico_dist shadows the package'; print('pico_dist', pico_dist.__file__, 'ray', ray.__version__, 'torch', torch.__version__, 'cuda', torch.cuda.is_available())"
 head_setup_commands: []
 worker_setup_commands: []
 
 head_start_ray_commands:
   - ray stop
-  - ulimit -n 65536; ray start --head --port=6379 --object-manager-port=8076 --autoscaling-config=~/ray_bootstrap_config.yaml --dashboard-host=0.0.0.0
+  - ulimit -n 65536; ray start --head --port=6379 --object-manager-port=8076 --autoscaling-config=~/ray_bootstrap_config.yaml
 worker_start_ray_commands:
   - ray stop
   - ulimit -n 65536; ray start --address=$RAY_HEAD_IP:6379 --object-manager-port=8076

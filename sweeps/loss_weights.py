@@ -18,11 +18,8 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # `ray submit` runs this file from a temporary folder
-
-from pico_dist.cli import non_negative_int, positive_int  # noqa: E402
-from pico_dist.sweep.cli import (  # noqa: E402
+from pico_dist.cli import non_negative_int, positive_int
+from pico_dist.sweep.cli import (
     add_common_arguments,
     options_from,
     outcome,
@@ -30,6 +27,11 @@ from pico_dist.sweep.cli import (  # noqa: E402
     prepare_smoke_data,
     run_sweep_command,
 )
+
+#: The repository this script sits in (configs/ beside sweeps/), where the default configs are looked for when the
+#: installed package's project has none (the image: the package in the venv, the scripts and configs in /app). The
+#: package itself is always the installed one: `ray submit` runs a copy of this file from the head's home.
+SCRIPT_REPO = Path(__file__).resolve().parents[1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     from pico_dist.sweep.search import best_weights_config, search_config
     from pico_dist.sweep.space import loss_weight_space, parse_objective
 
-    opts = options_from(args, ROOT)
+    opts = options_from(args, SCRIPT_REPO)
     objective = parse_objective(args.objective)
     space = loss_weight_space(args.low, args.high)
     trial_configs(opts.config, opts.overrides, opts.data_root, space)  # a bad config fails before any data is made

@@ -18,10 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from pico_dist.errors import run_reporting_errors  # noqa: E402
+from pico_dist.errors import run_reporting_errors  # the installed package, wherever this file is run from
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,8 +1,16 @@
-"""Command-line options shared by ``sweeps/ablation.py`` and ``sweeps/loss_weights.py``."""
+"""Command-line options shared by ``sweeps/ablation.py`` and ``sweeps/loss_weights.py``.
+
+The scripts import the installed ``pico_dist`` (``ray submit`` runs a copy of the script from the head's home), so
+their defaults come from it too: the base configs are ``configs/`` of the project the package is installed from
+(`default_config`). Paths (``--data``, ``--out``, ``--storage``, ``--config``) are paths on the machine the driver runs
+on: the head, under ``ray submit``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -34,11 +42,20 @@ def non_negative_float(text: str) -> float:
 
 def add_common_arguments(parser: argparse.ArgumentParser, default_name: str) -> None:
     """Config and data, where the sweep runs (Ray address, resources per trial), fault tolerance, tracking."""
-    parser.add_argument("--config", default=None, help="base config (default configs/paper.yaml; smoke: smoke.yaml)")
+    parser.add_argument(
+        "--config",
+        default=None,
+        help="base config (default: configs/paper.yaml, smoke: configs/smoke.yaml, of the project pico_dist is "
+        "installed from)",
+    )
     parser.add_argument("overrides", nargs="*", help="dotted overrides of the base config, as for train.py")
-    parser.add_argument("--data", default=None, help="SurgRIPE-layout root (sets data.root)")
+    parser.add_argument(
+        "--data", default=None, help="SurgRIPE-layout root (sets data.root); a path on the machine the driver runs on"
+    )
     parser.add_argument("--name", default=None, help=f"sweep name (default {default_name}; smoke-{default_name})")
-    parser.add_argument("--out", default="runs/sweeps", help="where runs/sweeps/<name>/ goes")
+    parser.add_argument(
+        "--out", default="runs/sweeps", help="where runs/sweeps/<name>/ goes (relative: to the working folder)"
+    )
     parser.add_argument("--address", default=None, help="Ray cluster: auto, host:port or ray://…; default local")
     parser.add_argument(
         "--num-cpus", type=positive_int, default=None, help="CPUs of a local Ray (default all; smoke 2)"
@@ -64,18 +81,80 @@ def add_common_arguments(parser: argparse.ArgumentParser, default_name: str) -> 
     )
     parser.add_argument("--resume", action="store_true", help="continue the interrupted sweep of this name")
     parser.add_argument("--retry-errored", action="store_true", help="with --resume: run errored trials again")
-    parser.add_argument("--tracking-uri", default=None, help="MLflow server (default $MLFLOW_TRACKING_URI)")
+    parser.add_argument(
+        "--tracking-uri",
+        default=None,
+        help="MLflow server (default $MLFLOW_TRACKING_URI); a sqlite:/// store is served by the sweep itself, on "
+        "127.0.0.1 of the driver's machine",
+    )
+    parser.add_argument(
+        "--serve-tracking",
+        action="store_true",
+        help="on a cluster (--address or $RAY_ADDRESS) without a tracking URI: serve ./mlflow.db from the driver's "
+        "machine (only trials on that machine reach it); without it such a sweep is refused",
+    )
     parser.add_argument("--experiment", default="pico-sweeps", help="MLflow experiment")
     parser.add_argument("--storage", default=None, help="Tune storage (a shared folder or s3://… on a cluster)")
-    parser.add_argument("--smoke", action="store_true", help="the smoke config on a local 2-CPU Ray, in minutes")
+    parser.add_argument(
+        "--smoke",
+        action="store_true",
+        help="the smoke config, on a local 2-CPU Ray (or the --address cluster), in minutes",
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.set_defaults(name_default=default_name)
 
 
-def options_from(args: argparse.Namespace, root: Path) -> SweepOptions:
-    """`SweepOptions` from the parsed arguments (``root``: the repository, for the default configs)."""
+def default_config(name: str, fallback: Path | None = None, package_root: Path | None = None) -> Path:
+    """``configs/<name>`` of the project the installed ``pico_dist`` comes from (``package_root``, default the
+    folder above the package: the checkout of an editable install, e.g. ``~/pico-dist`` on a node that
+    ``sweeps/cluster-onprem.yaml`` set up), else of ``fallback`` (the sweep script's repository: ``/app`` in the
+    image, whose package is installed into the venv's site-packages). FileNotFoundError, saying to pass
+    ``--config``, when neither holds it (a script that ``ray submit`` copied beside a non-editable install)."""
+    if package_root is None:
+        import pico_dist
+
+        package_root = Path(pico_dist.__file__).resolve().parents[1]
+    tried = [package_root / "configs" / name] + ([fallback / "configs" / name] if fallback is not None else [])
+    for path in tried:
+        if path.is_file():
+            return path
+    shown = " nor ".join(str(p) for p in dict.fromkeys(tried))
+    raise FileNotFoundError(f"{shown}: no default config here; pass --config (a path on this machine)")
+
+
+def cluster_tracking_check(args: argparse.Namespace) -> None:
+    """On a Ray cluster (``--address`` or $RAY_ADDRESS) the sweep logs to the MLflow URI it is given and starts no
+    server of its own unless asked: without ``--tracking-uri`` and $MLFLOW_TRACKING_URI it is refused (the default
+    ./mlflow.db, served on 127.0.0.1, is out of reach of trials on other nodes) unless ``--serve-tracking`` is
+    given. A sqlite:/// URI given explicitly is served as on one machine, with a note saying who can reach it."""
+    uri = args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or None
+    serve = getattr(args, "serve_tracking", False)
+    if serve and uri is not None and uri.startswith(("http://", "https://")):
+        raise ValueError(f"--serve-tracking: the tracking URI {uri} is a server already; leave one of them out")
+    if not (args.address or os.environ.get("RAY_ADDRESS")):
+        return
+    if uri is None and not serve:
+        raise ValueError(
+            "--address: a sweep on a Ray cluster logs to an MLflow server every node reaches: pass --tracking-uri "
+            "http://HOST:PORT (or set $MLFLOW_TRACKING_URI), or --serve-tracking to serve ./mlflow.db from this "
+            "machine (trials on other nodes cannot reach it)"
+        )
+    if uri is None or not uri.startswith(("http://", "https://")):
+        print(
+            f"note: serving the tracking store {uri or './mlflow.db'} from this machine on 127.0.0.1: trials on "
+            "other nodes of the cluster cannot log to it (give them --tracking-uri http://HOST:PORT)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def options_from(args: argparse.Namespace, root: Path | None = None) -> SweepOptions:
+    """`SweepOptions` from the parsed arguments (``root``: the sweep script's repository, where the default configs
+    are looked for when the installed package's project has none: `default_config`). Checks the tracking URI
+    against the Ray address first (`cluster_tracking_check`)."""
+    cluster_tracking_check(args)
     smoke = args.smoke
-    config = args.config or str(root / "configs" / ("smoke.yaml" if smoke else "paper.yaml"))
+    config = args.config or str(default_config("smoke.yaml" if smoke else "paper.yaml", root))
     name = args.name or (f"smoke-{args.name_default}" if smoke else args.name_default)
     data = args.data  # --smoke without --data: its own set, written under the sweep's folder (`prepare_smoke_data`)
     gpus = 0.0 if smoke else args.gpus_per_trial
