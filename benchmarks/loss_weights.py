@@ -202,14 +202,17 @@ def main() -> int:
     try:
         data, detector, data_source = prepare(out, parts, args.resume)
         shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
+        # The reruns evaluate at the end: the searched arm's config is the search's best trial's, which has
+        # eval.at_end=false (a search trial is scored on validation only), so it must be turned on again here.
+        rerun_eval = ["eval.at_end=true", *shared]
         search = sweep_cmd("loss_weights.py", CONFIG, SEARCH, out, data, args.resume)
         timed(parts, "search_s", search + ["--trials", str(n), "eval.at_end=false", *shared[2:]], env)
         best = out / "sweeps" / SEARCH / "best_loss_weights.yaml"
         reruns = ["--presets", "full", "--tools", "LND", "--seeds", str(args.seeds)]
         searched = sweep_cmd("ablation.py", best, ARMS["searched"], out, data, args.resume)
-        timed(parts, "rerun_searched_s", searched + reruns + shared, env)
+        timed(parts, "rerun_searched_s", searched + reruns + rerun_eval, env)
         paper = sweep_cmd("ablation.py", CONFIG, ARMS["paper"], out, data, args.resume)
-        timed(parts, "rerun_paper_s", paper + reruns + shared + PAPER_WEIGHTS, env)
+        timed(parts, "rerun_paper_s", paper + reruns + rerun_eval + PAPER_WEIGHTS, env)
     except subprocess.CalledProcessError as e:
         step = Path(e.cmd[1]).name
         print(f"[loss-weights] {step} exited {e.returncode}; continue with --resume (make loss-weights RESUME=1)")
@@ -219,6 +222,9 @@ def main() -> int:
     start = time.perf_counter()
     weights = load_config(best).loss.weights
     records, grid_source = arm_records(out)
+    unevaluated = sorted({r["preset"] for r in records if not r.get("metrics")})
+    if unevaluated:
+        raise SystemExit(f"{out}: the {', '.join(unevaluated)} arm's trials hold no test metrics; nothing to compare")
     rows = compare(records)
     parts["compare_s"] = time.perf_counter() - start
     sources = {"data": data_source, "grid": grid_source}
