@@ -22,6 +22,16 @@ from pico_dist.train.tracking import free_port  # noqa: F401 - the tests' ports,
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
+#: The files of an ablation report (`pico_dist.sweep.report.write_report`), as an uninterrupted sweep writes them.
+REPORT_FILES = (
+    "ablation.md",
+    "ablation.csv",
+    "ablation_verdicts.json",
+    "ablation.png",
+    "ablation_report.json",
+    "ablation_records.json",
+)
+
 OPENCV_CONFIG = """%YAML:1.0
 ---
 cam:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import REPORT_FILES
 
 from pico_dist.reports.ablation import ablation_report, contrast_result, headline_box, report_markdown
 from pico_dist.reports.bootstrap import Interval, bootstrap_means, hierarchical_intervals
@@ -307,14 +308,7 @@ def test_runs_on_different_frames_cannot_be_paired() -> None:
 
 def test_write_report_writes_strict_json_csv_and_a_plot(tmp_path) -> None:
     files = write_report(make_records(n=15, own_noise=0.5), tmp_path / "out", draws=300, timings={"grid_s": 10.0})
-    assert [f.name for f in files] == [
-        "ablation.md",
-        "ablation.csv",
-        "ablation_verdicts.json",
-        "ablation.png",
-        "ablation_report.json",
-        "ablation_records.json",
-    ]
+    assert tuple(f.name for f in files) == REPORT_FILES
 
     def no_nan(name):
         raise AssertionError(f"{name} in strict JSON")

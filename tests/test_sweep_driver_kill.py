@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import ROOT
+from helpers import REPORT_FILES, ROOT
 
 from pico_dist.sweep.trial import DONE_MARKER, read_attempt_events
 
@@ -29,15 +29,6 @@ psutil = pytest.importorskip("psutil")
 
 SWEEP_ENV = {"RAY_DEDUP_LOGS": "0", "TQDM_DISABLE": "1", "PYTHONUNBUFFERED": "1", "RAY_USAGE_STATS_ENABLED": "0"}
 SMOKE_PRESETS = {"rt", "rt+seg", "rt+depth", "rt+seg+depth", "full", "full-soft"}
-#: The files of an ablation report (`pico_dist.sweep.report.write_report`), as an uninterrupted sweep writes them.
-REPORT_FILES = (
-    "ablation.md",
-    "ablation.csv",
-    "ablation_verdicts.json",
-    "ablation.png",
-    "ablation_report.json",
-    "ablation_records.json",
-)
 
 
 def sweep_cmd(data: Path, out: Path, *args: str) -> list[str]:
