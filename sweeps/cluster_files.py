@@ -87,7 +87,29 @@ def _mapping(items: dict[str, str], indent: int = 2) -> str:
     return "\n".join(f"{' ' * indent}{_scalar(k)}: {_scalar(v)}" for k, v in items.items())
 
 
+#: The tail both files share: how the file mounts sync, and what starts Ray on the head and the workers.
+SYNC = """\
+cluster_synced_files: []
+file_mounts_sync_continuously: false
+{rsync}
+
+initialization_commands: []"""
+START = """\
+head_setup_commands: []
+worker_setup_commands: []
+
+head_start_ray_commands:
+{head_start}
+worker_start_ray_commands:
+{worker_start}"""
+
+
 def _common() -> dict[str, str]:
+    parts = _parts()
+    return {**parts, "sync": SYNC.format(**parts), "start": START.format(**parts)}
+
+
+def _parts() -> dict[str, str]:
     return {
         "token_mount": _mapping(TOKEN_MOUNT),
         "auth_setup": _list(AUTH_SETUP),
@@ -165,22 +187,12 @@ head_node_type: head
 # The cluster's Ray token (generated where `ray up` runs) on every node.
 file_mounts:
 {token_mount}
-cluster_synced_files: []
-file_mounts_sync_continuously: false
-{rsync}
-
-initialization_commands: []
+{sync}
 # The image already holds the project; these turn token auth on and check the project on every node.
 setup_commands:
 {auth_setup}
 {check_setup}
-head_setup_commands: []
-worker_setup_commands: []
-
-head_start_ray_commands:
-{head_start}
-worker_start_ray_commands:
-{worker_start}
+{start}
 """
 
 ONPREM = """\
@@ -222,24 +234,14 @@ idle_timeout_minutes: 5
 file_mounts:
 {project_mounts}
 {token_mount}
-cluster_synced_files: []
-file_mounts_sync_continuously: false
-{rsync}
-
-initialization_commands: []
+{sync}
 # Token auth and the venv on PATH for every login shell, the venv (created once; pip skips what is installed), the
 # check that the project imports.
 setup_commands:
 {auth_setup}
 {venv_setup}
 {check_setup}
-head_setup_commands: []
-worker_setup_commands: []
-
-head_start_ray_commands:
-{head_start}
-worker_start_ray_commands:
-{worker_start}
+{start}
 """
 
 FILES = {"cluster.yaml": AWS, "cluster-onprem.yaml": ONPREM}
