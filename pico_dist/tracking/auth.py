@@ -17,11 +17,8 @@ What goes wrong, in one line each (`TrackingAuthError`, bad input: exit code 1):
 
 from __future__ import annotations
 
-import configparser
-import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 
 import requests
 from requests.auth import AuthBase, HTTPBasicAuth
@@ -36,43 +33,25 @@ PROBE_PATH = "/api/2.0/mlflow/experiments/search"
 PROBE_PARAMS = {"max_results": "1"}
 
 
-def _env(environ: Mapping[str, str] | None) -> Mapping[str, str]:
-    return os.environ if environ is None else environ
+def _host_creds(uri: str = "http://127.0.0.1"):
+    """MLflow's client's own reading of the credentials (`mlflow.utils.credentials.get_default_host_creds`: the
+    environment, else ``~/.mlflow/credentials``; the TLS variables)."""
+    from mlflow.utils.credentials import get_default_host_creds
+
+    return get_default_host_creds(uri)
 
 
-def credentials_file(environ: Mapping[str, str] | None = None) -> Path:
-    """MLflow's credentials file, ``~/.mlflow/credentials`` (``$HOME`` of ``environ``)."""
-    home = _env(environ).get("HOME")
-    return (Path(home) if home else Path.home()) / ".mlflow" / "credentials"
+def tracking_credentials() -> tuple[str, str] | None:
+    """(username, password) as MLflow's client reads them; None unless both are there and non-empty (MLflow's
+    client, too, sends basic auth only with both)."""
+    creds = _host_creds()
+    return (creds.username, creds.password) if creds.username and creds.password else None
 
 
-def _credential(name: str, environ: Mapping[str, str] | None) -> str:
-    """``name``'s value as MLflow's client reads it: the environment's, else the credentials file's, else ''."""
-    value = _env(environ).get(name)
-    if value:
-        return value
-    path = credentials_file(environ)
-    if not path.is_file():
-        return ""
-    config = configparser.ConfigParser()
-    try:
-        config.read(path)
-        return config.get("mlflow", name.lower(), fallback="") or ""
-    except configparser.Error:
-        return ""
-
-
-def tracking_credentials(environ: Mapping[str, str] | None = None) -> tuple[str, str] | None:
-    """(username, password) from ``MLFLOW_TRACKING_USERNAME`` / ``MLFLOW_TRACKING_PASSWORD`` (or MLflow's
-    `credentials_file`); None unless both are there and non-empty (MLflow's client, too, sends basic auth only
-    with both)."""
-    user, password = _credential(USERNAME_ENV, environ), _credential(PASSWORD_ENV, environ)
-    return (user, password) if user and password else None
-
-
-def missing_credentials(environ: Mapping[str, str] | None = None) -> list[str]:
+def missing_credentials() -> list[str]:
     """The credential variables that are unset or empty: both names, one of them, or none."""
-    return [name for name in (USERNAME_ENV, PASSWORD_ENV) if not _credential(name, environ)]
+    creds = _host_creds()
+    return [name for name, value in ((USERNAME_ENV, creds.username), (PASSWORD_ENV, creds.password)) if not value]
 
 
 class _Bearer(AuthBase):
@@ -84,70 +63,67 @@ class _Bearer(AuthBase):
         return r
 
 
-def request_auth(environ: Mapping[str, str] | None = None) -> AuthBase | None:
+def request_auth() -> AuthBase | None:
     """What a `requests` call to the tracking server authenticates with, as MLflow's client would: basic auth from
     `tracking_credentials`, else a bearer ``MLFLOW_TRACKING_TOKEN``, else nothing."""
-    credentials = tracking_credentials(environ)
+    credentials = tracking_credentials()
     if credentials is not None:
         return HTTPBasicAuth(*credentials)
-    token = _env(environ).get(TOKEN_ENV)
+    token = _host_creds().token
     return _Bearer(token) if token else None
 
 
-def tls_verify(environ: Mapping[str, str] | None = None) -> bool | str:
-    """``verify`` of a `requests` call, from MLflow's own variables: False with ``MLFLOW_TRACKING_INSECURE_TLS=true``,
+def tls_verify() -> bool | str:
+    """``verify`` of a `requests` call, as MLflow's client sets it: False with ``MLFLOW_TRACKING_INSECURE_TLS=true``,
     the CA bundle of ``MLFLOW_TRACKING_SERVER_CERT_PATH``, else True."""
-    env = _env(environ)
-    if env.get("MLFLOW_TRACKING_INSECURE_TLS", "").strip().lower() in ("1", "true"):
+    creds = _host_creds()
+    if creds.ignore_tls_verification:
         return False
-    return env.get("MLFLOW_TRACKING_SERVER_CERT_PATH") or True
+    return creds.server_cert_path or True
 
 
-def login_error(uri: str, status: int = 401, environ: Mapping[str, str] | None = None) -> TrackingAuthError:
+def login_error(uri: str, status: int = 401) -> TrackingAuthError:
     """The one line for a server that answered ``status`` (401: not logged in) to these credentials."""
-    env = _env(environ)
-    credentials = tracking_credentials(env)
+    credentials = tracking_credentials()
     if credentials is not None:
         return TrackingAuthError(
             f"MLflow server {uri} rejected the credentials of {USERNAME_ENV}={credentials[0]} ({status}): "
             f"check {USERNAME_ENV} and {PASSWORD_ENV}"
         )
-    if env.get(TOKEN_ENV):  # sent instead of an incomplete login, as MLflow's client does
+    if _host_creds().token:  # sent instead of an incomplete login, as MLflow's client does
         return TrackingAuthError(f"MLflow server {uri} rejected the token of {TOKEN_ENV} ({status})")
-    missing = missing_credentials(env)
+    missing = missing_credentials()
     given = [name for name in (USERNAME_ENV, PASSWORD_ENV) if name not in missing]
     also = f" ({given[0]} is set)" if given else ""
     return TrackingAuthError(f"MLflow server {uri} requires a login: set {' and '.join(missing)}{also}")
 
 
-def probe_login(uri: str, timeout_s: float = 5.0, environ: Mapping[str, str] | None = None) -> None:
+def probe_login(uri: str, timeout_s: float = 5.0) -> None:
     """Ask the server at ``uri`` (http(s)) one authenticated question (`PROBE_PATH`) with this environment's
     credentials: a 401 is a `TrackingAuthError` naming the variable to set or fix (a 403 one naming the user who
     may not read); no answer within ``timeout_s`` is `TrackingUnavailable`. A server without authentication answers
     200; other answers are left to MLflow's client, which says more about them."""
     url = uri.rstrip("/") + PROBE_PATH
     try:
-        r = requests.get(
-            url, params=PROBE_PARAMS, auth=request_auth(environ), verify=tls_verify(environ), timeout=timeout_s
-        )
+        r = requests.get(url, params=PROBE_PARAMS, auth=request_auth(), verify=tls_verify(), timeout=timeout_s)
     except requests.RequestException as e:
         raise TrackingUnavailable(
             f"MLflow tracking server {uri}: {PROBE_PATH} did not answer ({type(e).__name__} within {timeout_s:g} s)"
         ) from e
     if r.status_code == 401:
-        raise login_error(uri, r.status_code, environ)
+        raise login_error(uri, r.status_code)
     if r.status_code == 403:
         raise TrackingAuthError(
-            f"user {tracking_user(environ)} may not read experiments on {uri} (403): ask its admin for READ permission"
+            f"user {tracking_user()} may not read experiments on {uri} (403): ask its admin for READ permission"
         )
 
 
-def tracking_user(environ: Mapping[str, str] | None = None) -> str:
+def tracking_user() -> str:
     """Who the server sees, for messages: ``MLFLOW_TRACKING_USERNAME``, the token's holder, or anonymous."""
-    credentials = tracking_credentials(environ)
+    credentials = tracking_credentials()
     if credentials is not None:
         return credentials[0]
-    return f"(the holder of {TOKEN_ENV})" if _env(environ).get(TOKEN_ENV) else "(anonymous)"
+    return f"(the holder of {TOKEN_ENV})" if _host_creds().token else "(anonymous)"
 
 
 def http_status(error: BaseException) -> int | None:
@@ -160,10 +136,10 @@ def http_status(error: BaseException) -> int | None:
         return None
 
 
-def denied_write_error(uri: str, experiment: str, environ: Mapping[str, str] | None = None) -> TrackingAuthError:
+def denied_write_error(uri: str, experiment: str) -> TrackingAuthError:
     """The one line for a 403 on a write to ``experiment``."""
     return TrackingAuthError(
-        f"user {tracking_user(environ)} may not write to experiment {experiment} on {uri} (403): "
+        f"user {tracking_user()} may not write to experiment {experiment} on {uri} (403): "
         "ask its admin for EDIT permission"
     )
 
