@@ -46,9 +46,10 @@ ablation: $(STAMP)
 
 # The loss-weight search at the same budget (after `make ablation`, on its data): TPE + ASHA for 60 minutes
 # (MINUTES=N: another search budget; TRIALS=N: that many trials), then the best weights against the paper's over 3 seeds.
+# REUSE=DIR: take the search and the paper arm from an earlier run's results folder; run only the searched arm.
 loss-weights: $(STAMP)
 	$(BIN)/python benchmarks/loss_weights.py --out $(ABLATION_OUT) $(if $(RESUME),--resume) \
-	  $(if $(MINUTES),--minutes $(MINUTES)) $(if $(TRIALS),--trials $(TRIALS)) --commit-results
+	  $(if $(MINUTES),--minutes $(MINUTES)) $(if $(TRIALS),--trials $(TRIALS)) $(if $(REUSE),--reuse $(REUSE)) --commit-results
 
 test: $(STAMP)
 	$(BIN)/ruff check pico_dist tests benchmarks train.py

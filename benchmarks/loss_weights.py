@@ -16,7 +16,11 @@ committed ``ablation_records.json``, and needs ``--trials``:
    (``configs/ablation.yaml``'s weights). Written to ``<out>/loss_weights.{md,json}`` and, with
    ``--commit-results``, ``benchmarks/results/loss_weights/``.
 
-    python benchmarks/loss_weights.py [--out runs/ablation] [--minutes 60] [--trials N] [--resume]
+``--reuse DIR`` takes a finished search and paper arm from an earlier run's results folder (its
+``best_loss_weights.yaml``, ``search_trials.json``, ``paper_arm_records.json`` and the wall times in
+``loss_weights_parts.json``) and runs only the searched arm on a data set written as the earlier one was.
+
+    python benchmarks/loss_weights.py [--out runs/ablation] [--minutes 60] [--trials N] [--resume] [--reuse DIR]
 """
 
 from __future__ import annotations
@@ -87,17 +91,14 @@ def grid_records(out: Path) -> tuple[list[dict], str]:
     return json.loads(committed.read_text()), str(committed.relative_to(ROOT))
 
 
-def arm_records(out: Path) -> tuple[list[dict], str]:
-    """The rerun trials of both arms and the grid's ``full``, each record's preset renamed to its arm; and where the
-    grid's came from."""
+def arm_records(out: Path, reused: dict[str, list[dict]]) -> tuple[list[dict], str]:
+    """The rerun trials of both arms (an arm in ``reused`` from its saved records) and the grid's ``full``, each
+    record's preset renamed to its arm; and where the grid's came from."""
     records = []
     for arm, name in ARMS.items():
         sweep = out / "sweeps" / name
-        records += [
-            {**r, "preset": arm}
-            for r in records_from_trials(json.loads((sweep / "trials.json").read_text()), sweep)
-            if r["preset"] == "full"
-        ]
+        arm_rows = reused.get(arm) or records_from_trials(json.loads((sweep / "trials.json").read_text()), sweep)
+        records += [{**r, "preset": arm} for r in arm_rows if r["preset"] == "full"]
     grid, source = grid_records(out)
     return records + [{**r, "preset": "config"} for r in grid if r["preset"] == "full"], source
 
@@ -120,6 +121,18 @@ def prepare(out: Path, parts: dict[str, float], resume: bool) -> tuple[Path, Pat
         f"IoU is within {max(gaps.values()):.3f} of the grid's detector on every split"
     )
     return data, detector, line
+
+
+def rel(path: Path) -> str:
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def reused_parts(reuse: Path) -> dict:
+    """An earlier run's search and paper-arm wall times, under ``reused_…`` names, and its paper arm's records."""
+    times = json.loads((reuse / "loss_weights_parts.json").read_text())
+    parts: dict = {f"reused_{k}": times[k] for k in ("search_s", "rerun_paper_s") if k in times}
+    parts["records"] = {"paper": json.loads((reuse / "paper_arm_records.json").read_text())}
+    return parts
 
 
 def compare(records: list[dict], draws: int = 10_000) -> list[dict]:
@@ -151,6 +164,9 @@ def markdown(rows: list[dict], weights: dict, sizing: dict, parts: dict, sources
         f"Search: {sizing['trials']} trials (sized to the budget: {sizing['seconds_per_epoch']:.1f} s per epoch, "
         f"{sizing['asha_mean_epochs']:.1f} epochs per trial under ASHA on average)."
         if "seconds_per_epoch" in sizing
+        else f"Search: {sizing['trials']} trials, and the paper arm, taken from `{sizing['reused_from']}`"
+        " (written there by an earlier run of this script on a data set and detector written the same way)."
+        if "reused_from" in sizing
         else f"Search: {sizing['trials']} trials (given).",
         "",
         f"Data set and detector: {sources['data']}. The grid's `full` (the `config` arm): {sources['grid']}.",
@@ -183,36 +199,45 @@ def main() -> int:
     parser.add_argument("--seeds", type=positive_int, default=3)
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--commit-results", action="store_true")
+    parser.add_argument("--reuse", default=None, help="a results folder whose search and paper arm to take")
     args = parser.parse_args()
     out = Path(args.out).resolve()
     from pico_dist.train.config import load_config
 
     has_grid = (out / "sweeps" / SWEEP_NAME / "trials.json").is_file()
-    if not has_grid and args.trials is None:
+    reuse = Path(args.reuse).resolve() if args.reuse else None
+    if not has_grid and args.trials is None and reuse is None:
         raise SystemExit(f"{out}: no make ablation grid there to size the search by; give --trials N")
-    if has_grid:
+    if reuse is not None:
+        n, sizing = len(json.loads((reuse / "search_trials.json").read_text())), {"reused_from": rel(reuse)}
+    elif has_grid:
         n, sizing = trials_that_fit(out, args.minutes, 2, load_config(CONFIG).train.epochs)
     else:
         n, sizing = args.trials, {}
-    sizing["trials"] = n = args.trials if args.trials is not None else n
+    sizing["trials"] = n = args.trials if args.trials is not None and reuse is None else n
     out.mkdir(parents=True, exist_ok=True)
     env = {"MLFLOW_TRACKING_URI": f"sqlite:///{out / 'mlflow.db'}", "TQDM_DISABLE": "1"}
     parts_file = out / "loss_weights_parts.json"
     parts = json.loads(parts_file.read_text()) if args.resume and parts_file.is_file() else {}
+    reused = reused_parts(reuse) if reuse is not None else {}
     try:
         data, detector, data_source = prepare(out, parts, args.resume)
         shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
         # The reruns evaluate at the end: the searched arm's config is the search's best trial's, which has
         # eval.at_end=false (a search trial is scored on validation only), so it must be turned on again here.
         rerun_eval = ["eval.at_end=true", *shared]
-        search = sweep_cmd("loss_weights.py", CONFIG, SEARCH, out, data, args.resume)
-        timed(parts, "search_s", search + ["--trials", str(n), "eval.at_end=false", *shared[2:]], env)
         best = out / "sweeps" / SEARCH / "best_loss_weights.yaml"
+        if reuse is None:
+            search = sweep_cmd("loss_weights.py", CONFIG, SEARCH, out, data, args.resume)
+            timed(parts, "search_s", search + ["--trials", str(n), "eval.at_end=false", *shared[2:]], env)
+        else:
+            best = reuse / "best_loss_weights.yaml"
         reruns = ["--presets", "full", "--tools", "LND", "--seeds", str(args.seeds)]
         searched = sweep_cmd("ablation.py", best, ARMS["searched"], out, data, args.resume)
         timed(parts, "rerun_searched_s", searched + reruns + rerun_eval, env)
-        paper = sweep_cmd("ablation.py", CONFIG, ARMS["paper"], out, data, args.resume)
-        timed(parts, "rerun_paper_s", paper + reruns + rerun_eval + PAPER_WEIGHTS, env)
+        if reuse is None:
+            paper = sweep_cmd("ablation.py", CONFIG, ARMS["paper"], out, data, args.resume)
+            timed(parts, "rerun_paper_s", paper + reruns + rerun_eval + PAPER_WEIGHTS, env)
     except subprocess.CalledProcessError as e:
         step = Path(e.cmd[1]).name
         print(f"[loss-weights] {step} exited {e.returncode}; continue with --resume (make loss-weights RESUME=1)")
@@ -221,13 +246,16 @@ def main() -> int:
         parts_file.write_text(json.dumps(parts, indent=1))
     start = time.perf_counter()
     weights = load_config(best).loss.weights
-    records, grid_source = arm_records(out)
+    records, grid_source = arm_records(out, reused.pop("records", {}))
+    parts = {**reused, **parts}
     unevaluated = sorted({r["preset"] for r in records if not r.get("metrics")})
     if unevaluated:
         raise SystemExit(f"{out}: the {', '.join(unevaluated)} arm's trials hold no test metrics; nothing to compare")
     rows = compare(records)
     parts["compare_s"] = time.perf_counter() - start
     sources = {"data": data_source, "grid": grid_source}
+    if reuse is not None:
+        sources["search_and_paper_arm"] = rel(reuse)
     (out / "loss_weights.md").write_text(markdown(rows, dict(weights), sizing, parts, sources))
     result = {"weights": dict(weights), "sizing": sizing, "sources": sources, "parts_s": parts, "differences": rows}
     (out / "loss_weights.json").write_text(json.dumps(result, indent=1))
