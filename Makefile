@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 DEMO    ?= data/demo
 
-.PHONY: setup demo test test-fast lint bench ablation loss-weights clean
+.PHONY: setup demo test test-fast lint docs bench ablation loss-weights clean
 
 setup: $(STAMP)
 
@@ -51,16 +51,23 @@ loss-weights: $(STAMP)
 	$(BIN)/python benchmarks/loss_weights.py --out $(ABLATION_OUT) $(if $(RESUME),--resume) \
 	  $(if $(MINUTES),--minutes $(MINUTES)) $(if $(TRIALS),--trials $(TRIALS)) $(if $(REUSE),--reuse $(REUSE)) --commit-results
 
-test: $(STAMP)
-	$(BIN)/ruff check pico_dist tests benchmarks train.py
+# The docs site (mkdocs.yml): strict, so a broken link or anchor fails; the config reference and the benchmarks page
+# are generated at build time (docs/gen_pages.py). The two variables silence MkDocs 2 / Material banners.
+MKDOCS := NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/mkdocs
+docs: $(STAMP)
+	$(MKDOCS) build --strict
+
+test: lint
+	$(MKDOCS) build --strict --site-dir $(or $(TMPDIR),/tmp)/pico-site
 	$(BIN)/pytest
 
 test-fast: $(STAMP)
 	$(BIN)/pytest -m "not slow"
 
+# ruff over the whole tree (sweeps/ and scripts/ included).
 lint: $(STAMP)
-	$(BIN)/ruff check pico_dist tests benchmarks train.py
-	$(BIN)/ruff format --check pico_dist tests benchmarks train.py
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/data_pipeline.py
@@ -78,4 +85,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/ablation_budget.py
 
 clean:
-	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache
+	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache site

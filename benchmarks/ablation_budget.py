@@ -56,7 +56,7 @@ def probe(
         f"data.image_size={image_size}",
         f"data.max_frames={frames}",
         f"train.epochs={epochs}",
-        f"train.output_dir={out}",
+        f"train.output.dir={out}",
         "--overwrite",  # a rerun replaces this script's own earlier run
         f"data.cache_dir={out.parent / 'cache'}",
         "eval.splits=[TEST]",

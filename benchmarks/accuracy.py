@@ -4,7 +4,8 @@ Writes a synthetic LND set (``pico-dist synth``: the surgripe pose prior, seed 0
 ``configs/accuracy.yaml`` — preset ``rt`` (rotation + translation terms, no decoder) and preset ``full`` (the
 paper's seven terms) — and evaluates the best checkpoint of each on TEST and TEST_OCC. The JSON holds per split
 and preset the translation error, the official and the symmetry-aware rotation error, ADD(10%) and the mean ADD,
-with the mean-pose baseline row, and each run's training time. ``benchmarks/report.py`` prints the README table.
+with the mean-pose baseline row, and each run's training time. The docs' benchmarks page shows it
+(``docs/gen_pages.py``).
 
     python benchmarks/accuracy.py [--train 600] [--test 100] [--test-occ 100] [--data DIR] [overrides ...]
 
@@ -42,7 +43,7 @@ def train(data: Path, out: Path, preset: str, overrides: list[str], config: Path
         str(config),
         f"data.root={data}",
         f"loss.preset={preset}",
-        f"train.output_dir={out}",
+        f"train.output.dir={out}",
         "--overwrite",  # a rerun replaces this script's own earlier run
         f"data.cache_dir={out.parent / 'cache'}",
         "tracking.enabled=false",

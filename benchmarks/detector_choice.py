@@ -3,7 +3,8 @@ detector (Faster R-CNN, MobileNetV3-Large FPN at 320 px: the smallest torchvisio
 
 Each trains on the same TRAIN frames (resized to 256x144, the same flips / zoom / shift / brightness) for the same
 wall-clock budget on this CPU, then reports the IoU of its most confident box against the ground-truth box on TEST
-and TEST_OCC, and its inference time per frame (batch 1, one thread, PyTorch). The README's choice reads this.
+and TEST_OCC, and its inference time per frame (batch 1, one thread, PyTorch). docs/realtime.md ("The crop
+detector") cites it.
 
     python benchmarks/detector_choice.py [--data data/demo] [--budget-s 150] [--out results/detector_choice.json]
 """

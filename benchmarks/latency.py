@@ -41,7 +41,7 @@ from pico_dist.infer.spec import ModelSpec, read_spec
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import save_checkpoint
 from pico_dist.train.config import load_config
-from pico_dist.train.evaluate import load_trained_model
+from pico_dist.train.model_state import load_trained_model
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"paper": ("resnet50", 224), "demo": ("resnet18", 128)}
@@ -160,7 +160,7 @@ LABELS = {
 
 
 def markdown_table(result: dict, provider: str = "CPUExecutionProvider") -> str:
-    """The README's table: per configuration and variant, per-frame median / p95 ms and FPS at batch 1 and 8."""
+    """The table it prints: per configuration and variant, per-frame median / p95 ms and FPS at batch 1 and 8."""
     rows = ["| config | path | batch 1: median / p95 ms | FPS | batch 8: median / p95 ms a frame | FPS |"]
     rows.append("|---|---|---:|---:|---:|---:|")
     for c in result["providers"][provider].values():

@@ -36,7 +36,7 @@ from pathlib import Path
 
 from ablation import BIN, CONFIG, ROOT, SWEEP_NAME, fill_caches, make_data, make_detector, timed
 
-from pico_dist.cli import positive_int
+from pico_dist.arguments import positive_int
 from pico_dist.reports.ablation import CI_METRICS, contrast_result
 from pico_dist.reports.verdict import METRIC_NAMES, difference
 from pico_dist.sweep.report import records_from_trials

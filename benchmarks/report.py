@@ -1,4 +1,5 @@
-"""Print the README's benchmark tables (markdown) from benchmarks/results/*.json."""
+"""Print the benchmark tables (markdown) from benchmarks/results/*.json (docs/running-benchmarks.md; the docs'
+generated benchmarks page shows every file)."""
 
 from __future__ import annotations
 

@@ -101,7 +101,7 @@ def fixed_costs(work: Path) -> dict[str, float]:
     import ray
 
     from pico_dist.sweep.driver import init_ray
-    from pico_dist.train.tracking import MlflowServer
+    from pico_dist.tracking.server import MlflowServer
 
     t = time.perf_counter()  # the server first: Ray's processes take a while to exit after shutdown
     MlflowServer(work / "fixed", backend_store_uri=f"sqlite:///{work / 'fixed' / 'mlflow.db'}").start().stop()

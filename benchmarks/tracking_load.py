@@ -2,7 +2,7 @@
 
 The run logs params, tags, one dataset input (``LND/TRAIN`` with a fixed digest: the same for every process, so that
 concurrent processes race to insert it), ``--steps`` steps of ``--metrics`` metrics (one ``log_batch`` per step, as
-`pico_dist.train.tracking.Tracker.log_metrics` sends them) and an artifact, then ends. A failed call is counted, never
+`pico_dist.tracking.client.Tracker.log_metrics` sends them) and an artifact, then ends. A failed call is counted, never
 retried here: what reaches this caller is what would reach the training loop. Prints one JSON line: the run id, the
 seconds of every call, the failed calls and their errors. Used by ``tests/test_tracking_stress.py`` and
 ``benchmarks/tracking_stores.py`` (N of them at once).
@@ -33,7 +33,8 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
     from mlflow.entities import Dataset as DatasetEntity
     from mlflow.entities import DatasetInput, InputTag, Metric, Param, RunTag
 
-    from pico_dist.train.tracking import ensure_experiment, retry_on_duplicate_key
+    from pico_dist.tracking.datasets import retry_on_duplicate_key
+    from pico_dist.tracking.ui import ensure_experiment
 
     client = MlflowClient(uri)
     calls_s: list[float] = []

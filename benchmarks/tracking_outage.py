@@ -75,17 +75,17 @@ def smoke_training(data: Path, cache: Path):
     loader = torch.utils.data.DataLoader(train_ds, batch_size=cfg.train.batch_size, shuffle=False)
     val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False)
     model = build_model(cfg, train_ds)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.optimizer.lr)
     model, optimizer, loader, val_loader = accelerator.prepare(model, optimizer, loader, val_loader)
     logs = train_one_epoch(model, loader, optimizer, cfg.loss, accelerator, cfg, 0)
-    logs.update(validate(model, val_loader, cfg.loss, accelerator, split, cfg.train.channels_last))
+    logs.update(validate(model, val_loader, cfg.loss, accelerator, split, cfg.train.precision.channels_last))
     logs["lr"] = optimizer.param_groups[0]["lr"]
     photo = photometric_generator(cfg.train.seed, 0, 0, accelerator.device)
     batch = next(iter(loader))
     batch = {**batch, "image": prepare_images(batch["image"], cfg.data.augment, photo)}
 
     def step() -> None:
-        training_step(model, batch, optimizer, cfg.loss, accelerator, cfg.train.clip_grad_norm)
+        training_step(model, batch, optimizer, cfg.loss, accelerator, cfg.train.optimizer.clip_grad_norm)
 
     return step, logs, cfg
 
@@ -99,7 +99,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from pico_dist.synth.generator import generate_dataset
-    from pico_dist.train.tracking import MlflowServer, Tracker
+    from pico_dist.tracking.client import Tracker
+    from pico_dist.tracking.server import MlflowServer
 
     work = Path(tempfile.mkdtemp(prefix="pico_tracking_outage_"))
     data = Path(args.data) if args.data else generate_dataset(

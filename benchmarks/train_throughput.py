@@ -57,7 +57,7 @@ def run_training(data: Path, out: Path, processes: int, args: argparse.Namespace
         "--config",
         str(ROOT / "configs/smoke.yaml"),
         f"data.root={data}",
-        f"train.output_dir={out}",
+        f"train.output.dir={out}",
         "--overwrite",  # a rerun replaces this script's own earlier run
         f"data.cache_dir={out.parent / 'cache'}",
         f"data.max_frames={args.frames}",

@@ -1,5 +1,6 @@
 # `make ablation` (benchmarks/ablation.py): the paper's Table 2 grid (6 presets x 3 seeds, LND) on the synthetic
-# benchmark, sized by benchmarks/ablation_budget.py to fit 100 minutes on a 2-core CPU with two trials at once.
+# benchmark, sized by benchmarks/ablation_budget.py (benchmarks/results/ablation_budget.json) to fit 100 minutes
+# on a 2-core CPU with two trials at once.
 # The same deviations from the paper as configs/demo.yaml (configurable, all off in paper.yaml): square crops,
 # scale-invariant z, allocentric rotation, rotation weight 3, bf16 where the CPU has it natively, channels-last.
 data:
@@ -21,12 +22,17 @@ loss:
 train:
   epochs: 16
   batch_size: 8
-  lr: 1.0e-3
-  lr_schedule: cosine
-  patience: 10
-  mixed_precision: bf16
-  channels_last: true
-  output_dir: runs/ablation
+  optimizer:
+    lr: 1.0e-3
+  schedule:
+    name: cosine
+  precision:
+    mixed_precision: bf16
+    channels_last: true
+  early_stopping:
+    patience: 10
+  output:
+    dir: runs/ablation
 eval:
   splits: [TEST, TEST_OCC]
 tracking:

@@ -1,5 +1,6 @@
-# benchmarks/accuracy.py: `rt` against `full` on one synthetic LND set (surgripe prior), about 40 minutes on a
-# 2-core CPU. The same settings as configs/demo.yaml, trained longer on more frames. Deviations from the paper
+# benchmarks/accuracy.py: `rt` against `full` on one synthetic LND set (surgripe prior); its wall time is in
+# benchmarks/results/accuracy.json. The same settings as configs/demo.yaml, trained longer on more frames.
+# Deviations from the paper
 # (configurable, all off in paper.yaml): square crops, scale-invariant z, allocentric rotation, rotation weight 3,
 # bf16 on a CPU with native bf16 (fp32 elsewhere), channels-last.
 data:
@@ -21,12 +22,17 @@ loss:
 train:
   epochs: 16
   batch_size: 8
-  lr: 1.0e-3
-  lr_schedule: cosine
-  patience: 10
-  mixed_precision: bf16
-  channels_last: true
-  output_dir: runs/accuracy
+  optimizer:
+    lr: 1.0e-3
+  schedule:
+    name: cosine
+  precision:
+    mixed_precision: bf16
+    channels_last: true
+  early_stopping:
+    patience: 10
+  output:
+    dir: runs/accuracy
 eval:
   splits: [TEST, TEST_OCC]
   box_source: detector     # with eval.detector=<detector.pt>; unset: mask boxes (the upper bound), with a warning

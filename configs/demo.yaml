@@ -1,7 +1,8 @@
-# `make demo`: about 6 minutes on a 2-core CPU, on the synthetic data set (surgripe pose prior) that `make demo`
-# writes to data/demo. Configurable improvements over the paper's settings, all off in paper.yaml (issue 7's
-# measurements in the README): square crops, scale-invariant z, allocentric rotation, rotation weight 3, a 128 px
-# crop, bf16 on a CPU with native bf16 (fp32 elsewhere, slower) and channels-last.
+# `make demo`: small enough for a CPU, on the synthetic data set (surgripe pose prior) that `make demo` writes to
+# data/demo. Configurable improvements over the paper's settings, all off in paper.yaml: square crops,
+# scale-invariant z, allocentric rotation (why: docs/design/geometry.md, "What the network predicts"), rotation
+# weight 3, a 128 px crop, bf16 on a CPU with native bf16 (fp32 elsewhere, slower) and channels-last
+# (docs/training.md, "The training loop").
 data:
   root: data/demo
   tool: LND
@@ -17,16 +18,21 @@ model:
 loss:
   preset: full
   weights:
-    rotation: 3.0          # the rotation term weighted 3x (the README says what each setting measured)
+    rotation: 3.0          # the rotation term weighted 3x: on a short schedule rotation is the slowest to learn
 train:
   epochs: 10
   batch_size: 8
-  lr: 1.0e-3
-  lr_schedule: cosine
-  patience: 10
-  mixed_precision: bf16    # CPU autocast where the CPU has native bf16 (AVX512-BF16/AMX): 1.5-2x faster steps
-  channels_last: true
-  output_dir: runs/demo
+  optimizer:
+    lr: 1.0e-3
+  schedule:
+    name: cosine
+  precision:
+    mixed_precision: bf16    # CPU autocast where the CPU has native bf16 (AVX512-BF16/AMX): faster steps, more of them
+    channels_last: true
+  early_stopping:
+    patience: 10
+  output:
+    dir: runs/demo
 eval:
   splits: [TEST, TEST_OCC]
   box_source: detector     # the paper's test-time protocol; mask boxes beside it as an upper bound

@@ -18,11 +18,14 @@ loss:
 train:
   epochs: 50
   batch_size: 8
-  lr: 1.0e-4
-  patience: 10             # stop after 10 epochs without improvement of the validation loss
-  monitor: val/loss
-  monitor_mode: min
-  output_dir: runs/paper
+  optimizer:
+    lr: 1.0e-4
+  early_stopping:
+    patience: 10           # stop after 10 epochs without improvement of the validation loss
+    monitor: val/loss
+    mode: min
+  output:
+    dir: runs/paper
 eval:
   splits: [TEST, TEST_OCC]
   box_source: detector     # the paper crops with its detector's boxes at test time; mask boxes: the upper bound

@@ -16,10 +16,12 @@ loss:
 train:
   epochs: 2
   batch_size: 4
-  lr: 1.0e-3
-  patience: 10
-  output_dir: runs/smoke
-  log_every_steps: 1
+  optimizer:
+    lr: 1.0e-3
+  early_stopping:
+    patience: 10
+  output:
+    dir: runs/smoke
 eval:
   at_end: true
   splits: [TEST]

@@ -1,8 +1,8 @@
 # One machine: the MLflow tracking server (PostgreSQL backend store, MinIO as the S3 artifact store) and a trainer.
 # Secrets come from the environment or an untracked docker/.env (see .env.example); compose refuses to start
 # without them. The server lets in only its users (MLflow's basic-auth app: users and permissions in PostgreSQL);
-# the trainer logs in as MLFLOW_TRACKING_USERNAME, a user the admin creates once (README: "A server that lets in
-# only its users").
+# the trainer logs in as MLFLOW_TRACKING_USERNAME, a user the admin creates once (docs/deployment.md:
+# "A server that lets in only its users", "Compose").
 #
 #   cp docker/.env.example docker/.env && $EDITOR docker/.env          # passwords; never committed
 #   docker compose -f docker/compose.yaml up -d --build mlflow         # UI: http://127.0.0.1:5000 (log in)

@@ -9,7 +9,7 @@
 #   MLFLOW_AUTH_DEFAULT_PERMISSION   what a user may do where not granted more: READ (default), EDIT, MANAGE,
 #                                    NO_PERMISSIONS (MLflow checks the name)
 #   MLFLOW_AUTH_CACHE_TTL_SECONDS    how long a worker trusts a checked login (default 60; 0: never). Checking one
-#                                    hashes the password (scrypt, ~0.3 s of CPU) and a training logs many times a
+#                                    hashes the password (scrypt, slow by design) and a training logs many times a
 #                                    second; the price: a changed or deleted password may still work that long
 #   MLFLOW_FLASK_SERVER_SECRET_KEY   the basic-auth app's CSRF key: required, the same for every replica
 #   MLFLOW_AUTH_CONFIG_PATH          where the ini goes (default /tmp/mlflow-auth/basic_auth.ini)

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from pico_dist.arguments import non_negative_int, positive_int
 from pico_dist.constants import TOOLS
 from pico_dist.errors import (
     TRACKING_EXIT_CODE,
@@ -21,25 +22,6 @@ from pico_dist.errors import (
     debug_requested,
     run_reporting_errors,
 )
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (argparse names the option in its error)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    value = non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
 
 
 def _synth(args: argparse.Namespace) -> int:
@@ -117,7 +99,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _print_run_links(configured_uri: str | None, run_id: str) -> None:
     """The links to a checkpoint's training run; a tracking store that cannot be used (5 s at most) is one warning
     line, not an error: the evaluation is done."""
-    from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri, run_browse_lines, tracking_uri_source
+    from pico_dist.tracking.ui import run_browse_lines
+    from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 
     uri = resolve_tracking_uri(configured_uri)
     try:
@@ -135,7 +118,7 @@ def _train_detector(args: argparse.Namespace) -> int:
     from pico_dist.detect.detector import DetectorConfig
     from pico_dist.detect.train import train_detector
 
-    if args.threads:  # on a machine shared with other work one thread can be several times faster than two
+    if args.threads:  # on a machine shared with other work, fewer threads contend less for its cores
         torch.set_num_threads(args.threads)
     config = DetectorConfig(
         input_width=args.input_width, input_height=args.input_height, width=args.width, epochs=args.epochs,
@@ -149,7 +132,7 @@ def _train_detector(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
+    from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 
     # A tracking URI it cannot use (exit 1) or a store that does not answer within 5 s, not minutes of MLflow's
     # retries, or is not there (exit 3) is refused first; a folder it may not write, by the export itself before it
@@ -204,7 +187,7 @@ def _infer(args: argparse.Namespace) -> int:
 def _tracking_replay(args: argparse.Namespace) -> int:
     """Send a run's tracking outbox (what its MLflow server did not get before the run ended) into MLflow."""
     from pico_dist.tracking.outbox import outbox_folder, replay
-    from pico_dist.train.tracking import check_tracking_uri
+    from pico_dist.tracking.uri import check_tracking_uri
 
     folder = outbox_folder(args.dir)
     source = "--tracking-uri" if args.tracking_uri else f"recorded in {folder}"
@@ -220,7 +203,8 @@ def _tracking_replay(args: argparse.Namespace) -> int:
 
 
 def _add_tracking_parsers(sub, common: argparse.ArgumentParser) -> None:
-    """``tracking replay``: the MLflow logging a run could not send (README "When the tracking server is down")."""
+    """``tracking replay``: the MLflow logging a run could not send (docs/tracking.md, "When the tracking server is
+    down")."""
     p = sub.add_parser("tracking", parents=[common], help="MLflow tracking: replay what a run could not send")
     tracking = p.add_subparsers(dest="tracking_command", required=True)
     p = tracking.add_parser(
@@ -229,7 +213,7 @@ def _add_tracking_parsers(sub, common: argparse.ArgumentParser) -> None:
         help="send a run's tracking outbox (written when its MLflow server was down at the end) into MLflow; "
         "replaying again sends nothing twice",
     )
-    p.add_argument("dir", help="the run folder (train.output_dir) or its tracking-outbox/")
+    p.add_argument("dir", help="the run folder (train.output.dir) or its tracking-outbox/")
     p.add_argument(
         "--tracking-uri", default=None, help="send there instead of the tracking URI each record names (moved server)"
     )
@@ -237,7 +221,7 @@ def _add_tracking_parsers(sub, common: argparse.ArgumentParser) -> None:
 
 
 def _add_realtime_parsers(sub, common: argparse.ArgumentParser) -> None:
-    """train-detector, export and infer: the real-time path (README "The real-time path")."""
+    """train-detector, export and infer: the real-time path (docs/realtime.md)."""
     p = sub.add_parser("train-detector", parents=[common], help="train the crop detector on the TRAIN masks' boxes")
     p.add_argument("--data", required=True, help="SurgRIPE-layout root")
     p.add_argument("--tool", default="LND")

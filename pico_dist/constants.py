@@ -1,4 +1,4 @@
-"""Facts of the SurgRIPE data set that the organisers' evaluation code fixes (DESIGN §1)."""
+"""Facts of the SurgRIPE data set that the organisers' evaluation code fixes (docs/design/data.md)."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@
 # (ZeRO-2 stopped after 1 epoch, resumed from last_state/: the same weights as zero2) -> data_pipeline
 # (benchmarks/data_pipeline.py --device cuda: loader rate per worker beside the GPU's training rate) -> realtime
 # (benchmarks/latency.py: the real-time path, onnxruntime's CUDA provider where installed). Writes one JSON
-# (README: "The GPU check").
+# (docs/gpu-check.md).
 # --dry-run prints the plan and writes the JSON with every step "planned", running nothing (the tests use it).
 set -uo pipefail
 
@@ -89,16 +89,16 @@ step deps 20 "$PY" -c "import importlib.util, sys; need = ('omegaconf', 'natsort
 missing = [m for m in need if importlib.util.find_spec(m) is None]; print('missing:', missing); sys.exit(bool(missing))"
 step data 45 "$PY" -m pico_dist synth --out "$DATA" --tools LND --train 32 --test 8 --test-occ 8 --workers 4
 step smoke_bf16 45 $ACC --num_processes 1 --num_machines 1 --mixed_precision bf16 --dynamo_backend no \
-  "${SMOKE[@]}" train.mixed_precision=bf16 "train.output_dir=$WORK/smoke_bf16"
+  "${SMOKE[@]}" train.precision.mixed_precision=bf16 "train.output.dir=$WORK/smoke_bf16"
 if [ "$GPUS" -gt 1 ]; then
   step ddp 50 $ACC --multi_gpu --num_processes "$GPUS" --num_machines 1 --mixed_precision bf16 --dynamo_backend no \
-    "${SMOKE[@]}" train.mixed_precision=bf16 "train.output_dir=$WORK/ddp"
+    "${SMOKE[@]}" train.precision.mixed_precision=bf16 "train.output.dir=$WORK/ddp"
 else
   skip ddp "one GPU: DDP needs two (the CPU tests run 2 gloo ranks)"
 fi
-step zero2 60 "${ZERO2[@]}" "${SMOKE[@]}" train.mixed_precision=bf16 "train.output_dir=$WORK/zero2"
-step resume_first 45 "${ZERO2[@]}" "${SMOKE[@]}" train.mixed_precision=bf16 train.epochs=1 "train.output_dir=$WORK/resume"
-step resume 45 "${ZERO2[@]}" "${SMOKE[@]}" train.mixed_precision=bf16 train.resume=auto "train.output_dir=$WORK/resume"
+step zero2 60 "${ZERO2[@]}" "${SMOKE[@]}" train.precision.mixed_precision=bf16 "train.output.dir=$WORK/zero2"
+step resume_first 45 "${ZERO2[@]}" "${SMOKE[@]}" train.precision.mixed_precision=bf16 train.epochs=1 "train.output.dir=$WORK/resume"
+step resume 45 "${ZERO2[@]}" "${SMOKE[@]}" train.precision.mixed_precision=bf16 train.output.resume=auto "train.output.dir=$WORK/resume"
 step data_pipeline 90 "$PY" benchmarks/data_pipeline.py --frames 64 --device cuda --model-steps 20 \
   --out "$WORK/data_pipeline.json"
 if [ -f benchmarks/latency.py ]; then  # the real-time path: onnxruntime's CUDA provider when it has one

@@ -24,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from pico_dist.cli import positive_int
+from pico_dist.arguments import positive_int
 from pico_dist.sweep.cli import (
     add_common_arguments,
     options_from,

@@ -1,5 +1,5 @@
 """Search the seven loss weights with Optuna's TPE through Ray Tune, trials stopped early by ASHA (or only by the
-in-loop rule: ``train.patience`` epochs without improvement).
+in-loop rule: ``train.early_stopping.patience`` epochs without improvement).
 
     python sweeps/loss_weights.py --data /data/SurgRIPE [--trials 40] [--low 0.1 --high 10] [--objective rot]
     python sweeps/loss_weights.py --smoke            # a handful of trials on a local 2-CPU Ray
@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pico_dist.cli import non_negative_int, positive_int
+from pico_dist.arguments import non_negative_int, positive_int
 from pico_dist.sweep.cli import (
     add_common_arguments,
     options_from,

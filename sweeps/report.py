@@ -45,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
         timings_from_mlflow,
         write_report,
     )
-    from pico_dist.train.tracking import resolve_tracking_uri
+    from pico_dist.tracking.uri import resolve_tracking_uri
 
     uri, parent = resolve_tracking_uri(args.tracking_uri), args.parent
     if args.sweep:

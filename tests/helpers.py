@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
-from pico_dist.train.tracking import free_port  # noqa: F401 - the tests' ports, never one handed out twice
+from pico_dist.tracking.server import free_port  # noqa: F401 - the tests' ports, never one handed out twice
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -147,7 +147,7 @@ def smoke_command(data: Path, out: Path, *overrides: str, launcher: list[str] | 
         "--config",
         str(ROOT / "configs" / "smoke.yaml"),
         f"data.root={data}",
-        f"train.output_dir={out}",
+        f"train.output.dir={out}",
         f"data.cache_dir={out.parent / 'cache'}",
         *overrides,
     ]

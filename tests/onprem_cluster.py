@@ -25,7 +25,7 @@ from pathlib import Path
 import psutil
 import yaml
 
-from pico_dist.train.tracking import free_port
+from pico_dist.tracking.server import free_port
 
 SSH_PORT = 22  # the local provider's `auth` has no SSH port: its nodes' sshd listens on 22
 PACKAGES = {"sshd": "openssh-server", "rsync": "rsync"}  # program -> the Debian package that has it

@@ -13,7 +13,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from pico_dist.train.tracking import MlflowServer, free_port
+from pico_dist.tracking.server import MlflowServer, free_port
 
 #: Why the PostgreSQL-backed tests skip on a machine without its server binaries (one line, said once per test).
 NO_POSTGRES = "PostgreSQL's initdb is not on PATH: the tests on a PostgreSQL-backed MLflow store are skipped"

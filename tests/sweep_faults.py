@@ -40,7 +40,7 @@ def main(data: str, out: str) -> int:
         "loss.preset": tune.grid_search(["rt", "rt+seg"]),
         "data.tool": "LND",
         "train.seed": 0,
-        "train.lr": tune.sample_from(nan_for_rt_seg),
+        "train.optimizer.lr": tune.sample_from(nan_for_rt_seg),
     }
 
     def report(result) -> None:

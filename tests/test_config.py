@@ -3,8 +3,12 @@ dotted key, choices from ``Literal`` types, configs stored by older versions."""
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
+import textwrap
+import warnings
 from pathlib import Path
 from typing import Any, get_args, get_origin
 
@@ -15,15 +19,22 @@ from omegaconf import OmegaConf
 from pico_dist.choices import FieldValueError, check_choices, field_type, field_types, literal_values
 from pico_dist.data.augment import AugmentConfig
 from pico_dist.data.crop import CropConfig
+from pico_dist.data.dataset import DataConfig
 from pico_dist.losses import PRESETS
 from pico_dist.models.encoder import ENCODERS
 from pico_dist.train.config import (
+    RENAMED_KEYS,
     ConfigError,
     Encoder,
     JobConfig,
+    OptimizerSection,
+    RenamedKeyWarning,
+    ScheduleSection,
+    TrainSection,
     config_from_dict,
     flatten,
     load_config,
+    renamed_key,
     save_config,
 )
 
@@ -53,7 +64,9 @@ def test_paper_config_holds_the_papers_settings() -> None:
     cfg = load_config(CONFIGS / "paper.yaml", ["data.root=/data/SurgRIPE", "data.tool=MBF"])
     assert (cfg.data.root, cfg.data.tool) == ("/data/SurgRIPE", "MBF")
     assert (cfg.model.encoder, cfg.data.image_size, cfg.train.batch_size, cfg.train.epochs) == ("resnet50", 224, 8, 50)
-    assert (cfg.train.lr, cfg.train.patience, cfg.train.monitor, cfg.loss.preset) == (1e-4, 10, "val/loss", "full")
+    stopping = cfg.train.early_stopping
+    assert (cfg.train.optimizer.lr, stopping.patience, stopping.monitor, stopping.mode) == (1e-4, 10, "val/loss", "min")
+    assert cfg.loss.preset == "full"
     assert cfg.data.val_fraction == 0.1 and cfg.data.margin_px == 30
 
 
@@ -64,7 +77,7 @@ def test_shipped_configs_load_with_every_value_the_file_sets(path: Path) -> None
     in_file = flatten(yaml.safe_load(path.read_text()))
     assert in_file, path
     assert {k: loaded.get(k, "<missing>") for k in in_file} == in_file  # nothing dropped or coerced
-    assert cfg.train.output_dir == f"runs/{path.stem}"
+    assert cfg.train.output.dir == f"runs/{path.stem}"
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
@@ -108,7 +121,8 @@ def test_overrides_and_resolved_loss_weights() -> None:
         ("loss.weights.rotation=3", "loss.weights.rotation", 3.0),
         ("tracking.tags.sweep_id=abc", "tracking.tags.sweep_id", "abc"),
         ("loss.soft_sigma_px=2", "loss.soft_sigma_px", 2.0),
-        ("train.lr_schedule=cosine", "train.lr_schedule", "cosine"),
+        ("train.schedule.name=cosine", "train.schedule.name", "cosine"),
+        ("train.early_stopping.mode=max", "train.early_stopping.mode", "max"),
         ("eval.splits=[TEST_OCC]", "eval.splits", ["TEST_OCC"]),
         ("tracking.run_name=a", "tracking.run_name", "a"),
     ],
@@ -161,9 +175,9 @@ def test_the_schema_covers_the_new_sections() -> None:
         "model.encoder",
         "model.rotation",
         "model.rotation_init",
-        "train.lr_schedule",
-        "train.mixed_precision",
-        "train.monitor_mode",
+        "train.schedule.name",
+        "train.precision.mixed_precision",
+        "train.early_stopping.mode",
         "eval.box_source",
         "eval.checkpoint",
         "loss.preset",
@@ -181,9 +195,9 @@ def test_a_bad_choice_names_the_key_and_the_allowed_values(key: str, allowed: tu
 
 def test_the_lr_schedule_message() -> None:
     with pytest.raises(ConfigError) as e:
-        load_config(None, ["train.lr_schedule=foo"])
+        load_config(None, ["train.schedule.name=foo"])
     assert str(e.value) == (
-        "train.lr_schedule: 'foo' is not one of ['none', 'cosine', 'step'] (override train.lr_schedule=foo)"
+        "train.schedule.name: 'foo' is not one of ['none', 'cosine', 'step'] (override train.schedule.name=foo)"
     )
     with pytest.raises(ConfigError, match=r"^loss\.preset: 'x' is not one of \['rt', 'rt\+seg'"):
         load_config(None, ["loss.preset=x"])  # in a YAML file as on the command line
@@ -238,15 +252,81 @@ def _old(name: str) -> dict:
     return json.loads(path.read_text()) if path.suffix == ".json" else yaml.safe_load(path.read_text())
 
 
+def _renamed(flat: dict[str, Any]) -> dict[str, Any]:
+    """Flattened old keys by their names now (`RENAMED_KEYS`; the dropped ones left out)."""
+    out = {}
+    for key, value in flat.items():
+        new, _ = renamed_key(key)
+        if new is not None:
+            out[new] = value
+    return out
+
+
+#: ``train`` of the defaults as 44c3f84 stored them, by today's keys (train.log_every_steps, which nothing read, is
+#: gone): what every fixture's train section loads to, with the fixture's own values in `OLD_TRAIN`.
+DEFAULT_TRAIN = {
+    "train.epochs": 50,
+    "train.batch_size": 8,
+    "train.grad_accum_steps": 1,
+    "train.seed": 0,
+    "train.sync_batchnorm": False,
+    "train.max_steps_per_epoch": None,
+    "train.optimizer.lr": 1e-4,
+    "train.optimizer.weight_decay": 0.0,
+    "train.optimizer.clip_grad_norm": None,
+    "train.schedule.name": "none",
+    "train.schedule.step_epochs": 20,
+    "train.schedule.gamma": 0.1,
+    "train.schedule.warmup_epochs": 0,
+    "train.precision.mixed_precision": "auto",
+    "train.precision.channels_last": False,
+    "train.early_stopping.monitor": "val/loss",
+    "train.early_stopping.mode": "min",
+    "train.early_stopping.patience": 10,
+    "train.early_stopping.min_delta": 0.0,
+    "train.output.dir": "runs/pico",
+    "train.output.resume": "none",
+}
+OLD_TRAIN = {
+    "default.json": DEFAULT_TRAIN,
+    "demo.json": {
+        **DEFAULT_TRAIN,
+        "train.epochs": 8,
+        "train.optimizer.lr": 0.001,
+        "train.schedule.name": "cosine",
+        "train.output.dir": "runs/demo",
+    },
+    "accuracy_config.yaml": {
+        **DEFAULT_TRAIN,
+        "train.epochs": 16,
+        "train.optimizer.lr": 0.001,
+        "train.schedule.name": "step",
+        "train.precision.mixed_precision": "bf16",
+        "train.precision.channels_last": True,
+        "train.output.dir": "runs/accuracy",
+    },
+}
+
+
 @pytest.mark.parametrize("name", ["default.json", "demo.json", "accuracy_config.yaml"])
 def test_old_stored_configs_load_and_resolve_as_before(name: str) -> None:
-    """ckpt["config"] and <output_dir>/config.yaml as 44c3f84 wrote them: same values, same loss and dataset."""
+    """ckpt["config"] and <output_dir>/config.yaml as 44c3f84 wrote them: same values (the old train keys read by
+    their new names, silently), same loss and dataset."""
     old = _old(name)
-    cfg = config_from_dict(old)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RenamedKeyWarning)  # a stored config is read as it is: nothing to fix
+        cfg = config_from_dict(old)
+    assert old == _old(name)  # the caller's dict is not changed
     if name.endswith(".yaml"):
-        assert load_config(OLD / name) == cfg
+        with warnings.catch_warnings(record=True) as caught:  # as a YAML file, each old key warns
+            warnings.simplefilter("always")
+            assert load_config(OLD / name) == cfg
+        lr = f"train.lr: an old key, read as train.optimizer.lr ({OLD / name}); write train.optimizer.lr"
+        assert lr in [str(w.message) for w in caught] and len(caught) == 16
     now = flatten(cfg.to_dict())
-    assert {k: now[k] for k in flatten(old)} == flatten(old)  # every stored value kept; new keys only added
+    assert {k: v for k, v in now.items() if k.startswith("train.")} == OLD_TRAIN[name]
+    stored = _renamed(flatten(old))
+    assert {k: now[k] for k in stored} == stored  # every stored value kept; new keys only added
     resolved = json.loads((OLD / "resolved.json").read_text())[name]
     loss = dataclasses.asdict(cfg.loss)
     loss.pop("preset")
@@ -266,7 +346,7 @@ def test_old_stored_configs_load_and_resolve_as_before(name: str) -> None:
 
 
 def test_defaults_unchanged() -> None:
-    old = flatten(_old("default.json"))
+    old = _renamed(flatten(_old("default.json")))
     now = flatten(JobConfig().to_dict())
     changed = {"eval.box_source": "detector"}  # the paper's test-time protocol; mask boxes evaluated beside it
     assert {k: now[k] for k in old} == {**old, **changed}
@@ -285,6 +365,178 @@ def test_defaults_unchanged() -> None:
     }
 
 
+# ---------------------------------------------------------------- old key names (RENAMED_KEYS)
+
+RENAMED = [(old, new) for old, new in RENAMED_KEYS.items() if new is not None]
+
+
+def test_the_renamed_keys_name_keys_of_the_schema() -> None:
+    keys = {k for k, _ in leaves()}
+    assert not set(RENAMED_KEYS) & keys  # an old name is no key now
+    assert {new for _, new in RENAMED} <= keys
+    assert len({new for _, new in RENAMED}) == len(RENAMED)
+    assert {k for k in flatten(_old("default.json")) if k.startswith("train.")} - keys == set(RENAMED_KEYS)
+    assert renamed_key("train.lr") == ("train.optimizer.lr", "train.lr")
+    assert renamed_key("train.lr_schedules") == ("train.lr_schedules", None)  # not a prefix match
+    assert renamed_key("train.log_every_steps") == (None, "train.log_every_steps")
+
+
+@pytest.mark.parametrize(("old", "new"), RENAMED, ids=[old for old, _ in RENAMED])
+def test_an_old_override_key_works_and_warns_once_naming_the_new_one(old: str, new: str) -> None:
+    value = _another_value(new, field_type(JobConfig, new))
+    text = str(value).lower() if isinstance(value, bool) else str(value)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = load_config(CONFIGS / "smoke.yaml", [f"{old}={text}"])
+    assert cfg == load_config(CONFIGS / "smoke.yaml", [f"{new}={text}"])
+    assert OmegaConf.select(OmegaConf.structured(cfg), new) == value
+    renamed = [str(w.message) for w in caught if issubclass(w.category, RenamedKeyWarning)]
+    assert renamed == [f"{old}: an old key, read as {new} (override {old}={text}); write {new}"]
+
+
+def test_old_keys_in_a_yaml_file_load_as_the_new_ones_with_a_warning_each(tmp_path) -> None:
+    path = tmp_path / "old.yaml"
+    path.write_text(
+        "train:\n  lr: 0.003\n  lr_schedule: step\n  lr_gamma: 0.5\n  patience: 4\n  monitor_mode: max\n"
+        "  mixed_precision: 'no'\n  output_dir: runs/old\n  resume: auto\n  log_every_steps: 1\n  epochs: 3\n"
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = load_config(path)
+    messages = [str(w.message) for w in caught if issubclass(w.category, RenamedKeyWarning)]
+    assert len(messages) == 9 and all(f"({path})" in m for m in messages)
+    assert f"train.log_every_steps: an old key that never had an effect (metrics are logged once per epoch), ignored " \
+        f"({path}); remove it" in messages  # fmt: skip
+    t = cfg.train
+    assert (t.epochs, t.optimizer.lr, t.schedule.name, t.schedule.gamma) == (3, 0.003, "step", 0.5)
+    assert (t.early_stopping.patience, t.early_stopping.mode, t.precision.mixed_precision) == (4, "max", "no")
+    assert (t.output.dir, t.output.resume) == ("runs/old", "auto")
+    assert config_from_dict(yaml.safe_load(path.read_text())) == cfg  # the same file as a stored config
+
+
+def test_an_old_key_beside_its_new_name_in_one_file_is_an_error(tmp_path) -> None:
+    path = tmp_path / "both.yaml"
+    path.write_text("train:\n  lr: 0.003\n  optimizer:\n    lr: 0.001\n")
+    with pytest.warns(RenamedKeyWarning), pytest.raises(ConfigError) as e:
+        load_config(path)
+    assert str(e.value) == (
+        f"train.lr: the old name of train.optimizer.lr, which is set too; keep train.optimizer.lr ({path})"
+    )
+    # on the command line the later override wins, as for any key set twice
+    with pytest.warns(RenamedKeyWarning):
+        assert load_config(None, ["train.lr=0.003", "train.optimizer.lr=0.001"]).train.optimizer.lr == 0.001
+        assert load_config(None, ["train.optimizer.lr=0.001", "train.lr=0.003"]).train.optimizer.lr == 0.003
+
+
+def test_an_old_override_key_that_fails_names_the_new_key_and_the_override_as_written() -> None:
+    with pytest.warns(RenamedKeyWarning), pytest.raises(ConfigError) as e:
+        load_config(CONFIGS / "smoke.yaml", ["train.lr=-1"])
+    assert str(e.value) == "train.optimizer.lr: must be >= 0, got -1.0 (override train.lr=-1)"
+    with pytest.warns(RenamedKeyWarning), pytest.raises(ConfigError) as e:
+        load_config(None, ["train.lr_schedule=foo"])
+    assert str(e.value) == (
+        "train.schedule.name: 'foo' is not one of ['none', 'cosine', 'step'] (override train.lr_schedule=foo)"
+    )
+    with pytest.warns(RenamedKeyWarning):  # a choice is taken as written under its old name too
+        assert load_config(None, ["train.mixed_precision=no"]).train.precision.mixed_precision == "no"
+
+
+def test_the_dropped_key_is_ignored_with_a_warning_and_unknown_keys_still_fail() -> None:
+    with pytest.warns(RenamedKeyWarning, match=r"^train\.log_every_steps: an old key that never had an effect"):
+        assert load_config(CONFIGS / "smoke.yaml", ["train.log_every_steps=5"]) == load_config(CONFIGS / "smoke.yaml")
+    for override, message in [
+        ("train.epochz=3", "train.epochz: Key 'epochz' not in 'TrainSection'"),
+        ("train.lr_schedules=step", "train.lr_schedules: Key 'lr_schedules' not in 'TrainSection'"),
+        ("train.optimizer.momentum=0.9", "train.optimizer.momentum: Key 'momentum' not in 'OptimizerSection'"),
+    ]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RenamedKeyWarning)
+            with pytest.raises(ConfigError) as e:
+                load_config(CONFIGS / "smoke.yaml", [override])
+        assert str(e.value).startswith(message) and str(e.value).endswith(f"(override {override})")
+
+
+# ---------------------------------------------------------------- sections: frozen, documented, self-validating
+
+
+def _sections(cls: type = JobConfig) -> list[type]:
+    out = [cls]
+    for tp in field_types(cls).values():
+        if dataclasses.is_dataclass(tp):
+            out += _sections(tp)
+    return out
+
+
+SECTIONS = _sections()
+
+
+@pytest.mark.parametrize("cls", SECTIONS, ids=lambda c: c.__name__)
+def test_every_section_is_frozen_and_every_field_documented(cls: type) -> None:
+    assert cls.__dataclass_params__.frozen  # type: ignore[attr-defined]
+    instance = cls()
+    name = dataclasses.fields(cls)[0].name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(instance, name, getattr(instance, name))
+    documented: set[str] = set()
+    for klass in cls.__mro__:
+        if not dataclasses.is_dataclass(klass):
+            continue
+        (node,) = ast.parse(textwrap.dedent(inspect.getsource(klass))).body
+        body = node.body  # type: ignore[attr-defined]
+        for stmt, after in zip(body, body[1:], strict=False):
+            if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
+                if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+                    documented.add(stmt.target.id)
+    assert {f.name for f in dataclasses.fields(cls)} - documented == set()
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("train.epochs=0", "train.epochs: must be > 0, got 0"),
+        ("train.grad_accum_steps=0", "train.grad_accum_steps: must be > 0, got 0"),
+        ("train.max_steps_per_epoch=0", "train.max_steps_per_epoch: must be >= 1 (or null: every batch), got 0"),
+        ("train.optimizer.lr=-0.1", "train.optimizer.lr: must be >= 0, got -0.1"),
+        ("train.optimizer.weight_decay=-1", "train.optimizer.weight_decay: must be >= 0, got -1.0"),
+        ("train.optimizer.clip_grad_norm=-1", "train.optimizer.clip_grad_norm: must be >= 0 (null or 0: no clipping)"),
+        ("train.schedule.step_epochs=0", "train.schedule.step_epochs: must be >= 1, got 0"),
+        ("train.schedule.gamma=0", "train.schedule.gamma: must be > 0, got 0.0"),
+        ("train.schedule.warmup_epochs=-1", "train.schedule.warmup_epochs: must be >= 0 (0: no warm-up), got -1"),
+        ("train.early_stopping.patience=0", "train.early_stopping.patience: must be >= 1, got 0"),
+        ("train.early_stopping.min_delta=-1", "train.early_stopping.min_delta: must be >= 0, got -1.0"),
+        ("train.early_stopping.monitor=''", "train.early_stopping.monitor: is empty; name a logged value"),
+        ("train.output.dir=''", "train.output.dir: is empty; name the run folder"),
+        ("eval.batch_size=0", "eval.batch_size: must be > 0, got 0"),
+        ("eval.splits=[]", "eval.splits: is empty; name the splits to evaluate (e.g. [TEST, TEST_OCC]) or set"),
+        ("data.image_size=0", "data.image_size: must be > 0, got 0"),
+        ("data.image_size=100", "data.image_size: must be a multiple of 32 (the encoder's stride), got 100"),
+        ("data.val_fraction=1", "data.val_fraction: must be in [0, 1), got 1.0"),
+        ("data.num_workers=-1", "data.num_workers: must be >= 0 (0: load in the main process), got -1"),
+        ("data.n_model_points=0", "data.n_model_points: must be > 0, got 0"),
+        ("tracking.pose_images_every=-1", "tracking.pose_images_every: must be >= 0 (0: never), got -1"),
+        ("tracking.pose_images_count=0", "tracking.pose_images_count: must be > 0, got 0"),
+        ("tracking.system_metrics_interval_s=0", "tracking.system_metrics_interval_s: must be > 0, got 0.0"),
+    ],
+)
+def test_each_section_checks_its_own_fields(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        load_config(CONFIGS / "smoke.yaml", [override])
+    assert str(e.value).startswith(message) and str(e.value).endswith(f"(override {override})")
+
+
+def test_sections_built_in_code_check_their_fields_too() -> None:
+    with pytest.raises(FieldValueError, match=r"^lr: must be >= 0, got -1$"):
+        OptimizerSection(lr=-1)
+    with pytest.raises(FieldValueError, match=r"^name: 'linear' is not one of \['none', 'cosine', 'step'\]$"):
+        ScheduleSection(name="linear")  # type: ignore[arg-type]
+    with pytest.raises(FieldValueError, match=r"^epochs: must be > 0, got 0$"):
+        TrainSection(epochs=0)
+    with pytest.raises(FieldValueError, match=r"^image_size: must be a multiple of 32"):
+        DataConfig(image_size=100)
+    changed = dataclasses.replace(JobConfig().train, optimizer=OptimizerSection(lr=0.5))  # the way to change one
+    assert changed.optimizer.lr == 0.5 and JobConfig().train.optimizer.lr == 1e-4
+
+
 def test_a_stored_config_that_does_not_fit_says_what_to_do() -> None:
     old = _old("default.json")
     old["data"]["crop"] = {"image_size": 64}
@@ -296,12 +548,12 @@ def test_a_stored_config_that_does_not_fit_says_what_to_do() -> None:
 
 
 def test_a_choice_on_the_command_line_is_taken_as_written(tmp_path) -> None:
-    """YAML reads an unquoted ``no`` as false: ``train.mixed_precision=no`` still means "no"; in a file, the error
-    says to quote it."""
-    assert load_config(None, ["train.mixed_precision=no"]).train.mixed_precision == "no"
+    """YAML reads an unquoted ``no`` as false: ``train.precision.mixed_precision=no`` still means "no"; in a file,
+    the error says to quote it."""
+    assert load_config(None, ["train.precision.mixed_precision=no"]).train.precision.mixed_precision == "no"
     path = tmp_path / "c.yaml"
-    path.write_text("train:\n  mixed_precision: no\n")
-    with pytest.raises(ConfigError, match=r"^train\.mixed_precision: False is not one of .* quote it"):
+    path.write_text("train:\n  precision:\n    mixed_precision: no\n")
+    with pytest.raises(ConfigError, match=r"^train\.precision\.mixed_precision: False is not one of .* quote it"):
         load_config(path)
-    path.write_text("train:\n  mixed_precision: 'no'\n")
-    assert load_config(path).train.mixed_precision == "no"
+    path.write_text("train:\n  precision:\n    mixed_precision: 'no'\n")
+    assert load_config(path).train.precision.mixed_precision == "no"

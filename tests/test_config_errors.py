@@ -136,14 +136,14 @@ CASES = [
         "a new run into a previous run's folder is refused",
         lambda i, t: smoke_command(i.data, t / "theirs"),
         1,
-        "error: {tmp}/theirs: holds a previous training run (config.yaml, checkpoints/); train.resume=auto continues "
-        "it, another train.output_dir starts a new one, --overwrite replaces it",
+        "error: {tmp}/theirs: holds a previous training run (config.yaml, checkpoints/); train.output.resume=auto "
+        "continues it, another train.output.dir starts a new one, --overwrite replaces it",
         untouched="theirs",
         previous_run=True,
     ),
     Case(
         "resuming a checkpoint of another encoder is one line",
-        lambda i, t: smoke_command(i.data, t / "run", f"train.resume={i.checkpoint}", "model.encoder=resnet34"),
+        lambda i, t: smoke_command(i.data, t / "run", f"train.output.resume={i.checkpoint}", "model.encoder=resnet34"),
         1,
         "error: {ckpt}: trained with resnet18, this run's config asks resnet34 (model.encoder)",
     ),

@@ -12,6 +12,7 @@ import os
 import numpy as np
 import pytest
 import torch
+import yaml
 from helpers import run, smoke_command
 from scipy.stats import ks_2samp
 from torchvision.transforms.v2 import functional as TF
@@ -40,6 +41,7 @@ from pico_dist.data.photometric import (
 from pico_dist.data.pseudo_depth import PseudoDepthCache
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.camera import crop_affine
+from pico_dist.losses import LossConfig
 
 AUG = AugmentConfig(box_shift=0.1, box_scale=0.15, roll_deg=30)
 
@@ -259,6 +261,12 @@ def test_training_runs_with_every_augmentation_on(synth_root, tmp_path) -> None:
     run(smoke_command(synth_root, tmp_path / "run", *overrides), tmp_path)
     frames = list((tmp_path / "cache" / "frames").glob("*/*/meta.json"))
     assert len(frames) == 8  # the 6 train and 2 val frames, decoded once
+    saved = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["data"]["augment"]
+    assert saved["photometric"] and saved["roll_deg"] == 30 and saved["occlusion_probability"] == 0.5
+    (epoch,) = json.loads((tmp_path / "run" / "history.json").read_text())
+    terms = ["loss", *LossConfig(preset="full").active]  # the total and each of full's seven terms
+    losses = {k: epoch[f"train/{k}"] for k in terms}
+    assert all(math.isfinite(v) and v >= 0 for v in losses.values()), losses
 
 
 def test_training_items_carry_uint8_images_that_the_device_normalises_bit_for_bit(synth_root, tmp_path) -> None:

@@ -1,4 +1,4 @@
-"""DeepSpeed ZeRO-2 for real on this CPU, as far as it goes (DESIGN §6): one process through Accelerate
+"""DeepSpeed ZeRO-2 for real on this CPU, as far as it goes (docs/design/stack.md): one process through Accelerate
 (`configs/accelerate/deepspeed_zero2.yaml`, DeepSpeed's CPU accelerator) trains the smoke config, writes the sharded
 state to last_state/, and a run stopped after one epoch and resumed from it ends with the same weights as an
 uninterrupted one. Two DeepSpeed processes on a CPU fail with one line saying so (multi-rank ZeRO needs GPUs:
@@ -44,7 +44,7 @@ def test_zero2_trains_checkpoints_and_resumes_to_identical_weights(synth_root, t
     assert ckpt["optimizer"] is None  # the optimiser state is DeepSpeed's, in last_state/
     run(smoke_command(synth_root, split, *FAST, "train.epochs=1", launcher=deepspeed_launch()), ROOT)
     resumed = run(
-        smoke_command(synth_root, split, *FAST, "train.resume=auto", launcher=deepspeed_launch()), ROOT
+        smoke_command(synth_root, split, *FAST, "train.output.resume=auto", launcher=deepspeed_launch()), ROOT
     ).stdout
     assert "resumed from" in resumed
     a = load_checkpoint(whole / "checkpoints" / "last.pt")["model"]

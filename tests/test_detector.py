@@ -48,7 +48,7 @@ def test_the_detectors_iou_on_the_fixture(trained_detector, synth_root) -> None:
     assert json.loads((trained_detector.path.parent / "detector.json").read_text())["iou"] == iou
     assert iou["TEST"]["frames"] == 4 and iou["TEST"]["detected"] == 1.0
     # 160 steps on 16 frames localise the joint (a box elsewhere has IoU 0); trained on the demo set for minutes it
-    # reaches the paper's range (its YOLOv5: 0.77-0.89 on real data; README "The real-time path").
+    # reaches the paper's range (its YOLOv5: 0.77-0.89 on real data; docs/data.md, "The occluded split").
     assert iou["TEST"]["mean_iou"] >= 0.4 and iou["TEST"]["iou_50"] >= 0.25, trained_detector.table()
     assert iou["TEST_OCC"]["detected"] >= 0.5, trained_detector.table()
     # The boxes really are the ground truth's: recompute one frame's IoU through the public API.

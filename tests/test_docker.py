@@ -3,7 +3,7 @@ and hold no secrets; compose.yaml is a valid Compose file (its JSON schema) whos
 environment; the build context leaves out data, runs and environments. The MLflow server runs MLflow's basic-auth
 app through docker/mlflow-entrypoint.sh, which refuses an empty or default admin password (run for real under bash
 and sh with a stand-in `mlflow`) and writes the auth config MLflow reads. The image is built for real only where a
-Docker daemon answers (not on this project's machines: see the README)."""
+Docker daemon answers (not on this project's machines: docs/deployment.md, "Images and a one-machine stack")."""
 
 from __future__ import annotations
 
@@ -284,7 +284,7 @@ def _docker_daemon() -> bool:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _docker_daemon(), reason="no Docker daemon here (the README says what was built)")
+@pytest.mark.skipif(not _docker_daemon(), reason="no Docker daemon here (docs/deployment.md: what is checked offline)")
 def test_training_image_builds_and_runs_as_non_root() -> None:  # pragma: no cover - needs a Docker daemon
     tag = "pico-dist:test"
     subprocess.run(["docker", "build", "-f", "docker/Dockerfile", "-t", tag, "."], cwd=ROOT, check=True, timeout=3600)

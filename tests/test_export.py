@@ -22,7 +22,7 @@ from pico_dist.geometry.so3 import is_rotation_array
 from pico_dist.infer.session import ort_session, run_pose
 from pico_dist.infer.spec import read_spec
 from pico_dist.models import PICO
-from pico_dist.train.evaluate import load_trained_model
+from pico_dist.train.model_state import load_trained_model
 
 
 @pytest.mark.parametrize("rotation", ["9d", "6d"])

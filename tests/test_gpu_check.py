@@ -41,8 +41,9 @@ def test_the_dry_run_plans_every_step_within_eight_minutes(tmp_path, gpus: int) 
     else:
         assert steps["ddp"]["status"] == "planned" and f"--num_processes {gpus}" in steps["ddp"]["command"]
     assert "--config_file configs/accelerate/deepspeed_zero2.yaml" in steps["zero2"]["command"]
-    assert "train.mixed_precision=bf16" in steps["smoke_bf16"]["command"]
-    assert "train.resume=auto" in steps["resume"]["command"] and "train.epochs=1" in steps["resume_first"]["command"]
+    assert "train.precision.mixed_precision=bf16" in steps["smoke_bf16"]["command"]
+    assert "train.output.resume=auto" in steps["resume"]["command"]
+    assert "train.epochs=1" in steps["resume_first"]["command"]
     assert "--device cuda" in steps["data_pipeline"]["command"]
     for name, step in steps.items():  # every repository file a step names exists
         for word in (step["command"] or "").split():

@@ -3,7 +3,7 @@
 strict); every pod is non-root, cannot escalate privileges, drops all capabilities, has requests and limits and
 pinned images; no Secret is in the repository; the MLflow server runs MLflow's basic-auth app with its admin and
 CSRF key from a Secret, and every pod that logs to it logs in with credentials from a Secret; the RayJob runs the
-README's sweep command; the multi-node Job matches configs/accelerate/multi_node.yaml."""
+sweep command of docs/deployment.md; the multi-node Job matches configs/accelerate/multi_node.yaml."""
 
 from __future__ import annotations
 
@@ -248,18 +248,20 @@ def test_the_mlflow_server_lets_in_only_its_users(overlay: str) -> None:
 # ---------------------------------------------------------------------------------------------- what runs
 
 
-def _readme_sweep_command() -> list[str]:
-    readme = (ROOT / "README.md").read_text()
-    lines = [line for line in readme.splitlines() if "python /app/sweeps/ablation.py --address auto" in line]
-    assert lines, "README: the cluster walk-through's sweep command"
+def _docs_sweep_command() -> list[str]:
+    """The sweep command of docs/deployment.md's cluster walk-through ("From an empty cluster to a running sweep
+    and the MLflow UI")."""
+    page = (ROOT / "docs" / "deployment.md").read_text()
+    lines = [line for line in page.splitlines() if "python /app/sweeps/ablation.py --address auto" in line]
+    assert lines, "docs/deployment.md: the cluster walk-through's sweep command"
     return shlex.split(lines[0].strip().strip("`"))
 
 
-def test_the_rayjob_runs_the_readmes_sweep_on_the_ray_cluster() -> None:
+def test_the_rayjob_runs_the_documented_sweep_on_the_ray_cluster() -> None:
     gpu = one(render("gpu"), "RayJob")["spec"]
     assert gpu["clusterSelector"] == {"ray.io/cluster": "pico-ray"}
     command = shlex.split(gpu["entrypoint"])
-    assert command == _readme_sweep_command()
+    assert command == _docs_sweep_command()
     dev = shlex.split(one(render("dev"), "RayJob")["spec"]["entrypoint"])
     assert dev[:2] == command[:2] and "--smoke" in dev
     help_text = subprocess.run(

@@ -177,7 +177,7 @@ def test_compute_losses_returns_total_and_terms_and_rejects_nan(batch) -> None:
 
 
 def test_initial_terms_are_balanced(batch) -> None:
-    """Units are chosen so that no term dominates an untrained network's total (see README)."""
+    """Units are chosen so that no term dominates an untrained network's total (docs/design/losses.md)."""
     torch.manual_seed(0)
     model = PICO("resnet18").train()
     _, values = compute_losses(model(batch["image"]), batch, LossConfig(preset="full"))

@@ -1,4 +1,4 @@
-"""Official pose metrics (DESIGN §2): hand-computed cases, threshold edges, properties, input validation."""
+"""Official pose metrics (docs/design/metrics.md): hand-computed cases, threshold edges, properties, input checks."""
 
 from __future__ import annotations
 

@@ -37,7 +37,7 @@ def test_channels_last_input_has_the_same_values() -> None:
 @pytest.mark.skipif(not torch.cpu._is_avx512_bf16_supported(), reason="this CPU has no native bf16")
 def test_a_bf16_channels_last_run_trains_and_evaluates(synth_root, tmp_path) -> None:
     out = tmp_path / "bf16"
-    overrides = ("train.mixed_precision=bf16", "train.channels_last=true", "train.epochs=1")
+    overrides = ("train.precision.mixed_precision=bf16", "train.precision.channels_last=true", "train.epochs=1")
     run(smoke_command(synth_root, out, *overrides), tmp_path)
     s = json.loads((out / "summary.json").read_text())
     assert s["epochs_run"] == 1 and s["evaluation"]["LND"]["ours"]["rot_error_deg"] >= 0

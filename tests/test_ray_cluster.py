@@ -1,6 +1,6 @@
 """The Ray cluster launcher files and `ray up` / `ray submit` for real: both cluster files through Ray's own config
 validation, the sweep scripts run as `ray submit` runs them (a copy, from another folder), and the on-prem file
-brought up over SSH on localhost with the README's `ray submit` line (slow)."""
+brought up over SSH on localhost with the smoke `ray submit` line of docs/sweeps.md (slow)."""
 
 from __future__ import annotations
 
@@ -39,12 +39,13 @@ def load(name: str) -> dict:
     return yaml.safe_load((SWEEPS / name).read_text())
 
 
-def readme_submit_command() -> list[str]:
-    """The README's smoke `ray submit` line (the one the slow test runs), split as the shell would."""
-    readme = (ROOT / "README.md").read_text()
+def docs_submit_command() -> list[str]:
+    """The smoke `ray submit` line of docs/sweeps.md ("Three ways to run a sweep"; the one the slow test runs),
+    split as the shell would."""
+    page = (ROOT / "docs" / "sweeps.md").read_text()
     prefix = "ray submit sweeps/cluster-onprem.yaml sweeps/ablation.py -- --smoke"
-    lines = [line for line in readme.splitlines() if line.startswith(prefix)]
-    assert len(lines) == 1, f"README: one line starting with {prefix!r}"
+    lines = [line for line in page.splitlines() if line.startswith(prefix)]
+    assert len(lines) == 1, f"docs/sweeps.md: one line starting with {prefix!r}"
     return shlex.split(lines[0], comments=True)
 
 
@@ -97,8 +98,8 @@ def test_the_two_files_share_token_setup_and_start_commands() -> None:
     assert {"~/pico-dist/pico_dist", "~/pico-dist/configs", "~/pico-dist/pyproject.toml"} <= set(onprem["file_mounts"])
 
 
-def test_the_readmes_submit_line_runs_the_smoke_grid_on_the_onprem_cluster() -> None:
-    command = readme_submit_command()
+def test_the_docs_submit_line_runs_the_smoke_grid_on_the_onprem_cluster() -> None:
+    command = docs_submit_command()
     assert command[:5] == ["ray", "submit", "sweeps/cluster-onprem.yaml", "sweeps/ablation.py", "--"]
     args = command[5:]
     assert "--smoke" in args and args[args.index("--address") + 1] == "auto"
@@ -234,14 +235,14 @@ def _check_sweep(uri: str, sweep: Path) -> list[dict]:
 @pytest.mark.timeout(3000)
 def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_on_localhost(tmp_path) -> None:
     """`ray up -y` the on-prem cluster file with head_ip 127.0.0.1 (a throwaway user over a private sshd), the
-    README's `ray submit … --smoke` line against a data set in a temp folder and the test's MLflow server, the
+    `ray submit … --smoke` line of docs/sweeps.md against a data set in a temp folder and the test's MLflow server, the
     parent run and its six children checked there, then `ray down -y` + `ray stop`: no process of the user or of
     the sshd is left. The same grid then runs here (`python sweeps/ablation.py --smoke`), for its time."""
     import onprem_cluster
     import psutil
 
     from pico_dist.synth.generator import generate_dataset
-    from pico_dist.train.tracking import MlflowServer
+    from pico_dist.tracking.server import MlflowServer
 
     reason = onprem_cluster.requirements()
     if reason:
@@ -275,11 +276,11 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
             status = node.as_user("ray status")
             assert status.returncode == 0 and "local.cluster.node" in status.stdout, status.stdout + status.stderr
 
-            readme = readme_submit_command()
-            args = readme[5:]
+            documented = docs_submit_command()
+            args = documented[5:]
             args[args.index("--data") + 1] = str(data)
             args[args.index("--tracking-uri") + 1] = server.uri
-            submit = [ray, "submit", str(cluster), readme[3], "--", *args]
+            submit = [ray, "submit", str(cluster), documented[3], "--", *args]
             proc, times["submitted_smoke_grid_s"] = _timed(submit, tmp_path / "ray-submit.log", 1500, cwd=ROOT, env=env)
             assert proc.returncode == 0, _shown(proc, submit)
             rows = _check_sweep(server.uri, node.home / "runs" / "sweeps" / "smoke-ablation")
@@ -320,8 +321,9 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
     finally:
         shutil.rmtree(base, ignore_errors=True)
     result = {
-        "what": "ray up of sweeps/cluster-onprem.yaml (head 127.0.0.1 over SSH, no workers), the README's smoke "
-        "ray submit (6 presets x LND x 1 seed), and the same grid run locally (python sweeps/ablation.py --smoke)",
+        "what": "ray up of sweeps/cluster-onprem.yaml (head 127.0.0.1 over SSH, no workers), the smoke ray submit "
+        "of docs/sweeps.md (6 presets x LND x 1 seed), and the same grid run locally (python sweeps/ablation.py "
+        "--smoke)",
         "machine": f"{os.uname().machine}, {os.cpu_count()} CPUs",
         **{k: round(v, 1) if isinstance(v, float) else v for k, v in times.items()},
         "load_average_1min_at_start": dict(LOAD),

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import csv
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -315,12 +313,3 @@ def test_training_curves_plot(tmp_path):
         training_curves_plot({}, tmp_path / "y.png")
     with pytest.raises(ValueError, match="val/loss"):
         training_curves_plot({"val/loss": []}, tmp_path / "y.png")
-
-
-def test_reports_import_neither_torch_nor_matplotlib():
-    code = (
-        "import sys, pico_dist.reports; "
-        "bad = [m for m in ('torch', 'matplotlib', 'pico_dist.data', 'pico_dist.train') if m in sys.modules]; "
-        "assert not bad, bad"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)

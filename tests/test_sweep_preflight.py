@@ -33,7 +33,7 @@ def test_a_search_space_is_checked_at_its_bounds() -> None:
 def test_a_value_only_tune_can_draw_is_left_to_the_trial() -> None:
     from ray import tune
 
-    space = {"loss.preset": tune.grid_search(["rt", "full"]), "train.lr": tune.sample_from(lambda spec: 1e-3)}
+    space = {"loss.preset": tune.grid_search(["rt", "full"]), "train.optimizer.lr": tune.sample_from(lambda spec: 1e-3)}
     assert trial_points(space) == [{"loss.preset": "rt"}, {"loss.preset": "full"}]
     assert [c.loss.preset for c in trial_configs(SMOKE, [], None, space)] == ["rt", "full"]
 

@@ -20,8 +20,6 @@ from pico_dist.io import atomic_link, atomic_write
 from pico_dist.sweep.space import ablation_space, loss_weight_space, parse_objective, trial_label
 from pico_dist.sweep.trial import BEST_IS_LAST, checkpoint_to_report, restore_checkpoint_folder
 
-pytest.importorskip("ray")
-
 SWEEP_ENV = {"RAY_DEDUP_LOGS": "0", "TQDM_DISABLE": "1", "PYTHONUNBUFFERED": "1", "RAY_USAGE_STATS_ENABLED": "0"}
 
 

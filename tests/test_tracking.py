@@ -13,7 +13,7 @@ from helpers import free_port, run, smoke_command
 
 from pico_dist.errors import TrackingUriError
 from pico_dist.losses import PRESETS
-from pico_dist.train.tracking import check_tracking_uri, resolve_tracking_uri
+from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri
 
 
 @pytest.fixture
@@ -66,7 +66,7 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     (mlrun,) = client.search_runs([exp.experiment_id], filter_string="attributes.run_name = 'smoke-test'")
     assert mlrun.info.status == "FINISHED"
     p = mlrun.data.params
-    assert p["train.lr"] == "0.001" and p["loss.preset"] == "full" and p["model.encoder"] == "resnet18"
+    assert p["train.optimizer.lr"] == "0.001" and p["loss.preset"] == "full" and p["model.encoder"] == "resnet18"
     tags = mlrun.data.tags
     assert tags["preset"] == "full" and tags["tool"] == "LND" and tags["world_size"] == "1"
     assert "torch_version" in tags and "git_commit" in tags
@@ -88,7 +88,7 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     assert "baseline: mean training pose" in Path(local).read_text()
 
     # Resuming for one more epoch continues the same MLflow run.
-    resume = ("tracking.enabled=true", "train.resume=auto", "train.epochs=3", "eval.at_end=false")
+    resume = ("tracking.enabled=true", "train.output.resume=auto", "train.epochs=3", "eval.at_end=false")
     run(smoke_command(synth_root, out, *resume), tmp_path, env=server)
     assert len(client.search_runs([exp.experiment_id])) == 1
     assert [m.step for m in client.get_metric_history(mlrun.info.run_id, "val/loss")] == [0, 1, 2]
@@ -98,9 +98,9 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
 def test_free_port_never_hands_out_a_port_twice(monkeypatch) -> None:
     """The OS may offer a free port again while its first taker is still starting (the sweep's MLflow server and
     its Ray dashboard collided so): `free_port` skips the ports it already handed out."""
-    from pico_dist.train import tracking
+    from pico_dist.tracking import server
 
     offered = iter([40001, 40001, 40001, 40002])
-    monkeypatch.setattr(tracking, "_HANDED_OUT", set())
-    monkeypatch.setattr(tracking, "_os_free_port", lambda: next(offered))
-    assert [tracking.free_port(), tracking.free_port()] == [40001, 40002]
+    monkeypatch.setattr(server, "_HANDED_OUT", set())
+    monkeypatch.setattr(server, "_os_free_port", lambda: next(offered))
+    assert [server.free_port(), server.free_port()] == [40001, 40002]

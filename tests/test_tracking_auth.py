@@ -28,7 +28,9 @@ from pico_dist.tracking.auth import (
     USERNAME_ENV,
     tracking_credentials,
 )
-from pico_dist.train.tracking import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND, MlflowServer, check_tracking_uri
+from pico_dist.tracking.server import MlflowServer
+from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND
+from pico_dist.tracking.uri import check_tracking_uri
 
 ADMIN = ("pico-admin", "admin-" + secrets.token_hex(8))
 TRAINER = ("trainer", "trainer-" + secrets.token_hex(8))  # EDIT on the experiment

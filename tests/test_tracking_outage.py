@@ -30,7 +30,7 @@ from pico_dist.tracking.outbox import (
     replay,
     write_spool,
 )
-from pico_dist.train.tracking import MlflowServer, free_port
+from pico_dist.tracking.server import MlflowServer, free_port
 
 EPOCHS = 6
 OUTAGE_S = 20.0

@@ -16,18 +16,13 @@ from pico_dist.data.digest import split_digest
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.reports.pose_grid import AXIS_COLOURS, draw_pose_axes, pose_grid, project_axes
 from pico_dist.sweep.trial import TrialSpec, trial_overrides
+from pico_dist.tracking.datasets import retry_on_duplicate_key
+from pico_dist.tracking.facts import system_metrics_choice
+from pico_dist.tracking.run_names import sweep_run_name
+from pico_dist.tracking.server import MlflowServer
+from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND, browse_lines, run_url, runs_table_url
 from pico_dist.train.config import load_config
-from pico_dist.train.run_names import default_run_name, describe_space, sweep_run_name
-from pico_dist.train.tracking import (
-    EXPERIMENT_KIND_TAG,
-    ML_EXPERIMENT_KIND,
-    MlflowServer,
-    browse_lines,
-    retry_on_duplicate_key,
-    run_url,
-    runs_table_url,
-    system_metrics_choice,
-)
+from pico_dist.train.loop import default_run_name
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due
 
 SMOKE = ROOT / "configs" / "smoke.yaml"
@@ -52,9 +47,9 @@ def test_a_run_is_named_by_preset_tool_encoder_and_seed() -> None:
 
 def test_a_sweeps_parent_is_named_after_the_sweep_and_its_grid() -> None:
     pytest.importorskip("ray")
-    from pico_dist.sweep.space import ablation_space, loss_weight_space
+    from pico_dist.sweep.space import ablation_space, describe_space, loss_weight_space
 
-    grid = ablation_space(["rt", "full"], ["LND", "MBF"], [0, 1, 2])
+    grid = describe_space(ablation_space(["rt", "full"], ["LND", "MBF"], [0, 1, 2]))
     assert sweep_run_name("ablation", grid) == "ablation [preset=rt,full × tool=LND,MBF × seed=0,1,2]"
     weights = loss_weight_space(0.1, 10.0)
     assert describe_space(weights) == "preset=full × 7 loss.weights.* ~ loguniform(0.1, 10)"
@@ -237,9 +232,9 @@ def test_a_sweeps_parent_run_is_named_tagged_and_linked(tmp_path, server) -> Non
     from mlflow import MlflowClient
 
     from pico_dist.sweep.driver import start_parent_run, sweep_browse_lines
-    from pico_dist.sweep.space import ablation_space
+    from pico_dist.sweep.space import ablation_space, describe_space
 
-    name = sweep_run_name("smoke-ablation", ablation_space(["rt", "full"], ["LND"], [0]))
+    name = sweep_run_name("smoke-ablation", describe_space(ablation_space(["rt", "full"], ["LND"], [0])))
     parent = start_parent_run(server, "pico-sweeps-ui", name, None, {"sweep_id": "smoke-ablation-1"})
     got = MlflowClient(server).get_run(parent)
     assert got.info.run_name == "smoke-ablation [preset=rt,full × tool=LND × seed=0]"

@@ -126,7 +126,7 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(synth_root, tmp_path)
     assert proc.returncode == -signal.SIGKILL and not (killed / "summary.json").exists()
     assert load_checkpoint(last)["epoch"] < 3
 
-    resumed = run(smoke_command(synth_root, killed, *args, "train.resume=auto"), tmp_path)
+    resumed = run(smoke_command(synth_root, killed, *args, "train.output.resume=auto"), tmp_path)
     assert "resumed from" in resumed.stdout
     a = load_checkpoint(straight / "checkpoints" / "last.pt")
     b = load_checkpoint(last)
@@ -140,11 +140,7 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(synth_root, tmp_path)
 def test_early_stopping_stops_after_exactly_patience_stale_epochs(synth_root, tmp_path) -> None:
     out = tmp_path / "es"
     # min_delta so large that only the first epoch counts as an improvement.
-    run(
-        smoke_command(
-            synth_root, out, "train.epochs=10", "train.patience=2", "train.min_delta=1e9", "eval.at_end=false"
-        ),
-        tmp_path,
-    )
+    stopping = ("train.early_stopping.patience=2", "train.early_stopping.min_delta=1e9")
+    run(smoke_command(synth_root, out, "train.epochs=10", *stopping, "eval.at_end=false"), tmp_path)
     s = summary(out)
     assert s["epochs_run"] == 3 and s["best_epoch"] == 0 and s["stopped_epoch"] == 2

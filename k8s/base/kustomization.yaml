@@ -2,8 +2,9 @@
 # artifacts, and the multi-node `accelerate launch` training Job. Render an overlay, not the base:
 #   kubectl kustomize k8s/overlays/dev | kubectl apply -f -      (or: kubectl apply -k k8s/overlays/dev)
 # Needs: the KubeRay operator (CRDs ray.io/v1), Secrets pico-postgres, pico-minio, pico-mlflow-auth (the MLflow
-# server's admin and CSRF key) and pico-mlflow-client (the user the Ray and training pods log in as) (README; never
-# in the repo).
+# server's admin and CSRF key) and pico-mlflow-client (the user the Ray and training pods log in as) (never in
+# the repo; docs/deployment.md: "From an empty cluster to a running sweep and the MLflow UI" creates them, "A server
+# that lets in only its users" says what each holds).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 namespace: pico

@@ -1,5 +1,5 @@
 # MinIO: the S3-compatible artifact store (bucket "mlflow"), credentials from the Secret pico-minio (keys
-# root-user, root-password). On a cloud, point MLflow at the provider's S3 instead (README).
+# root-user, root-password). On a cloud, point MLflow at the provider's S3 instead (docs/deployment.md, "Kubernetes").
 apiVersion: v1
 kind: Service
 metadata:

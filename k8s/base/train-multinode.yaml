@@ -29,7 +29,7 @@ spec:
   completionMode: Indexed
   completions: 2  # = num_machines
   parallelism: 2  # all machines at once
-  backoffLimit: 0  # a lost rank stalls the others: fail the Job and resume from last.pt (train.resume=auto)
+  backoffLimit: 0  # a lost rank stalls the others: fail the Job and resume from last.pt (train.output.resume=auto)
   template:
     metadata:
       labels:
@@ -55,7 +55,7 @@ spec:
               --machine_rank "$JOB_COMPLETION_INDEX" --main_process_ip pico-train-0.pico-train
               --main_process_port 29500 $PICO_ACCELERATE_ARGS
               train.py --config "$PICO_TRAIN_CONFIG" data.root="$PICO_DATA_ROOT"
-              train.output_dir=/shared/runs/multinode train.resume=auto $PICO_TRAIN_OVERRIDES
+              train.output.dir=/shared/runs/multinode train.output.resume=auto $PICO_TRAIN_OVERRIDES
           ports:
             - name: rendezvous
               containerPort: 29500

@@ -30,18 +30,31 @@ class AugmentConfig:
     augmentation); the colour-jitter, noise and blur settings apply when ``photometric`` is on."""
 
     photometric: bool = False
+    """Colour jitter, noise and blur on training crops (the settings below)."""
     brightness: float = 0.3
+    """Colour jitter: max relative change of brightness."""
     contrast: float = 0.3
+    """Colour jitter: max relative change of contrast."""
     saturation: float = 0.3
+    """Colour jitter: max relative change of saturation."""
     hue: float = 0.03
-    noise_std: float = 0.02  # fraction of the 0..255 range
+    """Colour jitter: max shift of hue, as a fraction of the hue circle."""
+    noise_std: float = 0.02
+    """Gaussian pixel noise, standard deviation as a fraction of the 0..255 range."""
     blur_probability: float = 0.2
-    box_shift: float = 0.0  # max shift as a fraction of the box size
-    box_scale: float = 0.0  # max relative change of the box size
-    roll_deg: float = 0.0  # max roll about the optical axis, degrees
-    occlusion_probability: float = 0.0  # chance that a training crop gets a synthetic occluder (`occlude`)
-    occlusion_min: float = 0.2  # fraction of the joint's crop pixels it hides: uniform in [min, max]
-    occlusion_max: float = 0.6  # (TEST_OCC's occluders hide ~20-60 % of the joint)
+    """Chance that a crop is blurred."""
+    box_shift: float = 0.0
+    """Max shift of the crop box, as a fraction of its size (a detector's box error)."""
+    box_scale: float = 0.0
+    """Max relative change of the crop box's size."""
+    roll_deg: float = 0.0
+    """Max roll of the camera about its optical axis, degrees (the pose target turns with it)."""
+    occlusion_probability: float = 0.0
+    """Chance that a training crop gets a synthetic occluder (`occlude`), in [0, 1]."""
+    occlusion_min: float = 0.2
+    """Least share of the instrument's crop pixels an occluder hides."""
+    occlusion_max: float = 0.6
+    """Largest share it hides (the share is uniform in [min, max]); below 1."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.occlusion_probability <= 1.0:

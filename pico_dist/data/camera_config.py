@@ -1,4 +1,4 @@
-"""The schema of a split's ``config.yaml`` (DESIGN §1), written once with pydantic.
+"""The schema of a split's ``config.yaml`` (docs/design/data.md), written once with pydantic.
 
 ```
 cam:

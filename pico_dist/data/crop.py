@@ -27,10 +27,18 @@ class CropConfig:
     the paper: the camera rotation), see `pico_dist.geometry.pose_encoding`."""
 
     image_size: int = 224
+    """Side S of the square network input, px; a multiple of 32 (the encoder's stride). The paper: 224."""
     margin_px: float = 30.0
+    """Added to each side of the crop box, px (frame pixels), before the resize to image_size."""
     square: bool = False
+    """Square the box about its centre before cropping (off in the paper: the box's aspect is kept and the crop
+    stretched)."""
     scale_invariant_z: bool = False
+    """Divide the z target by the crop's resize ratio, so that it does not depend on the box size (off in the
+    paper)."""
     allocentric: bool = False
+    """Rotation target relative to the viewing ray through the crop centre (off in the paper: the camera-frame
+    rotation); see `pico_dist.geometry.pose_encoding`."""
 
     def mask_box_source(self) -> BoxSource:
         """The ground-truth mask box + ``margin_px`` (squared when ``square``)."""

@@ -22,6 +22,7 @@ import torch
 from scipy.spatial.transform import Rotation
 from torch.utils.data import Dataset
 
+from pico_dist.choices import FieldValueError
 from pico_dist.data.augment import AugmentConfig, jitter_box, occlude, roll_homography
 from pico_dist.data.crop import (
     BoxSource,
@@ -44,13 +45,11 @@ from pico_dist.data.frame_cache import (
     needed_bounds,
     region_from_frame,
 )
+from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthConfig, _digest
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.camera import crop_affine, crop_K
 from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation, ray_rotation
-
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 
 def default_cache_dir() -> Path:
@@ -64,19 +63,49 @@ class DataConfig(CropConfig):
     built (the crop fields of `CropConfig`, ``augment``, ``pseudo_depth``, the model-point sample) and how it is
     loaded (workers, pseudo-depth cache). `PICODataset` reads the item-building fields; the rest is the loop's."""
 
-    root: str = "data/demo"  # a SurgRIPE-layout root
+    root: str = "data/demo"
+    """A data set root in the SurgRIPE layout (`<root>/<tool>/<split>/...`)."""
     tool: str = "LND"
+    """The instrument to train and test on: LND or MBF in SurgRIPE."""
     train_split: str = "TRAIN"
-    val_fraction: float = 0.1  # the paper's 90:10 split of TRAIN
+    """The split trained on; its frames are divided into training and validation by val_fraction."""
+    val_fraction: float = 0.1
+    """Share of train_split held out for validation, in [0, 1); the paper's 90:10 split is 0.1."""
     split_seed: int = 0
-    max_frames: int | None = None  # use only the first N TRAIN frames (smoke tests)
-    n_model_points: int = 1024  # the fixed sample of model points per item (ADD, points and projection terms)
+    """Seed of the training/validation split."""
+    max_frames: int | None = None
+    """Use only the first N frames of train_split (smoke runs); null: every frame."""
+    n_model_points: int = 1024
+    """Model points sampled per item (mm, model frame) for ADD and the points and projection terms."""
     model_points_seed: int = 0
+    """Seed of that model-point sample."""
     num_workers: int = 2
-    cache_dir: str | None = None  # pseudo-depth cache; default $PICO_CACHE_DIR or ~/.cache/pico_dist
-    augment: AugmentConfig = field(default_factory=AugmentConfig)  # training only
+    """DataLoader worker processes per training process; 0 loads in the main process."""
+    cache_dir: str | None = None
+    """Where pseudo-depth maps and decoded frame regions are cached; null: $PICO_CACHE_DIR, else
+    ~/.cache/pico_dist (keys are content hashes, so one cache serves every root)."""
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    """Training-time augmentation (`data.augment.*`); never applied to validation or test frames."""
     pseudo_depth: PseudoDepthConfig = field(default_factory=PseudoDepthConfig)
-    frame_cache: FrameCacheConfig = field(default_factory=FrameCacheConfig)  # decoded regions, <cache_dir>/frames
+    """How the depth head's target is rendered from the model and the pose (`data.pseudo_depth.*`)."""
+    frame_cache: FrameCacheConfig = field(default_factory=FrameCacheConfig)
+    """The cache of decoded frame regions under `<cache_dir>/frames` (`data.frame_cache.*`)."""
+
+    def __post_init__(self) -> None:
+        if self.image_size <= 0:
+            raise FieldValueError("image_size", f"must be > 0, got {self.image_size}")
+        if self.image_size % 32:
+            raise FieldValueError(
+                "image_size", f"must be a multiple of 32 (the encoder's stride), got {self.image_size}"
+            )
+        if self.max_frames is not None and self.max_frames < 1:
+            raise FieldValueError("max_frames", f"must be >= 1 (or null: every TRAIN frame), got {self.max_frames}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise FieldValueError("val_fraction", f"must be in [0, 1), got {self.val_fraction}")
+        if self.num_workers < 0:
+            raise FieldValueError("num_workers", f"must be >= 0 (0: load in the main process), got {self.num_workers}")
+        if self.n_model_points <= 0:
+            raise FieldValueError("n_model_points", f"must be > 0, got {self.n_model_points}")
 
 
 def train_val_split(n: int, val_fraction: float = 0.1, seed: int = 0) -> tuple[list[int], list[int]]:
@@ -96,7 +125,7 @@ _NORMALISE_LUT = ((np.arange(256, dtype=np.float32)[:, None] / 255.0 - IMAGENET_
 
 def normalise_image(rgb: np.ndarray) -> torch.Tensor:
     """uint8 (H,W,3) RGB -> float32 (3,H,W) ImageNet-normalised: ``(rgb / 255 - mean) / std`` in float32, by a
-    look-up table (the same values, 4x faster than the arithmetic)."""
+    look-up table (the same values, faster than the arithmetic)."""
     x = cv2.LUT(np.ascontiguousarray(rgb), _NORMALISE_LUT)
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
 
@@ -229,21 +258,44 @@ class PICODataset(Dataset):
 
     def __getitem__(self, item: int) -> dict:
         i = self.indices[item]
-        K = self.split.K
         region = self._region(i)
-        pose = region.pose
         aug = self.augment
         rng = self._rng() if aug.any else None
-        roll = None  # the roll's frame map H (3,3), when the frame is rolled
-        tight = region.tight_box
-        if aug.roll_deg > 0:
-            Rz, H = roll_homography(K, np.deg2rad(rng.uniform(-aug.roll_deg, aug.roll_deg)))
-            rolled = rolled_mask_box(region, H)
-            if rolled is not None:  # keep the frame as is if the roll pushed the tool out of view
-                roll, tight, pose = H, rolled, Rz @ pose
+        roll, tight, pose = self._roll(region, rng)
         box = self._box(i, region, tight)
         if aug.box_shift > 0 or aug.box_scale > 0:
             box = jitter_box(box, rng, aug.box_shift, aug.box_scale)
+        rgb_c, mask_c, depth_c = self._crops(i, region, box, roll)
+        rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)  # as it is unless drawn
+        return {
+            "image": normalise_image(rgb_c) if self.normalise else uint8_image(rgb_c),
+            "mask": torch.from_numpy(mask_c.astype(np.float32))[None],
+            "depth": torch.from_numpy(depth_c)[None],
+            **self._pose_targets(pose, box),
+            "model_points": self.model_points,
+            "diameter_mm": torch.tensor(self.diameter_mm, dtype=torch.float32),
+            "tool": self.split.tool,
+            "name": self.split.frames[i].name,
+        }
+
+    def _roll(
+        self, region: FrameRegion, rng: np.random.Generator | None
+    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """(the roll's frame map H (3,3) or None, the tight mask box, the pose) of the frame, rolled by a drawn angle
+        when ``augment.roll_deg`` asks, as it is when not or when the roll pushed the tool out of view."""
+        roll_deg = self.augment.roll_deg
+        if roll_deg > 0:
+            Rz, H = roll_homography(self.split.K, np.deg2rad(rng.uniform(-roll_deg, roll_deg)))
+            rolled = rolled_mask_box(region, H)
+            if rolled is not None:  # keep the frame as is if the roll pushed the tool out of view
+                return H, rolled, Rz @ region.pose
+        return None, region.tight_box, region.pose
+
+    def _crops(
+        self, i: int, region: FrameRegion, box: np.ndarray, roll: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb, mask, depth) crops (S,S) of ``box`` in frame ``i`` (after the ``roll`` map when rolled), from
+        ``region`` when it covers what the crop needs, else from the whole frame."""
         S = self.config.image_size
         out = (S, S)
         M = crop_affine(box, out) if roll is None else crop_affine(box, out) @ roll  # frame -> crop pixels
@@ -257,29 +309,26 @@ class PICODataset(Dataset):
             else:
                 rgb_c, mask_c, depth_c = warp_crops(rgb, mask, depth, M, out)
                 rgb_c, mask_c, depth_c = clip_to_frame(rgb_c, mask_c, depth_c, box, region.frame_size)
-        rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)  # as it is unless drawn
-        K_crop = crop_K(K, box, out)
+        return rgb_c, mask_c, depth_c
+
+    def _pose_targets(self, pose: np.ndarray, box: np.ndarray) -> dict[str, torch.Tensor]:
+        """The pose items of a crop ``box`` of a frame at ``pose``: the targets (``R``, ``xy``, ``z``), what decodes
+        the network's outputs (``z_to_mm``, ``R_crop``, ``box``, ``K_full``), the crop's ``K`` and the ``pose``."""
+        K, c = self.split.K, self.config
+        out = (c.image_size, c.image_size)
         pose_t, K_t, box_t = torch.from_numpy(pose), torch.from_numpy(K), torch.from_numpy(box)
-        c = self.config
         xy, z = encode_translation(pose_t[:, 3], K_t, box_t, out, c.scale_invariant_z)
         z_to_mm, R_crop = crop_decoding(K_t, box_t, out, c.scale_invariant_z, c.allocentric)
         return {
-            "image": normalise_image(rgb_c) if self.normalise else uint8_image(rgb_c),
-            "mask": torch.from_numpy(mask_c.astype(np.float32))[None],
-            "depth": torch.from_numpy(depth_c)[None],
             "R": pose_t[:, :3].float(),
             "xy": xy.float(),
             "z": z.float(),
             "z_to_mm": z_to_mm.float(),
             "R_crop": R_crop.float(),
-            "K": torch.from_numpy(K_crop).float(),
+            "K": torch.from_numpy(crop_K(K, box, out)).float(),
             "box": torch.from_numpy(box).float(),
             "pose": pose_t.float(),
             "K_full": torch.from_numpy(K).float(),
-            "model_points": self.model_points,
-            "diameter_mm": torch.tensor(self.diameter_mm, dtype=torch.float32),
-            "tool": self.split.tool,
-            "name": self.split.frames[i].name,
         }
 
 

@@ -1,6 +1,7 @@
 """The preprocessed frame cache: what an item needs of a frame, decoded once, in memory-mappable arrays.
 
-Decoding the 960x540 PNGs dominated the Dataset (~14 ms of ~19 ms per sample). A frame's *region* keeps only
+Decoding the 960x540 PNGs dominated the Dataset's time per sample (`benchmarks/data_pipeline.py` measures the
+Dataset from the files against the cache: benchmarks/results/data_pipeline.json). A frame's *region* keeps only
 what any crop of it can read:
 
 - ``rgb`` (h,w,3) uint8: the frame inside the mask's tight box grown by a context (room for the margin, square
@@ -53,7 +54,10 @@ class FrameCacheConfig:
     read from the files (slower, same result). Part of the key."""
 
     enabled: bool = True
+    """Read frames through the cache of decoded regions (built on first use)."""
     context: float = 1.0
+    """The region kept around the mask, as a multiple of D/2 + margin_px beyond that half-size (D the diagonal of
+    the mask's tight box); see the class docstring for what 1.0 covers."""
 
 
 # ---------------------------------------------------------------------------------------------- regions

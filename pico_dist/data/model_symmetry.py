@@ -1,6 +1,6 @@
 """The symmetry group and self-similarity of a data set's model (``joint.npy``), cached on disk.
 
-Finding the group takes up to seconds on 30,000 points and the self-similarity tens of seconds
+Finding the group and the self-similarity of a model of tens of thousands of points is slow
 (`pico_dist.geometry.symmetry`), so each is computed once per model and kept under ``$PICO_CACHE_DIR/symmetry``
 (default ``~/.cache/pico_dist/symmetry``), keyed by a hash of the points and the search settings: every run, trial
 and evaluation of the same model reuses it.

@@ -18,9 +18,8 @@ import torch.nn.functional as F
 from torchvision.transforms.v2.functional._color import _hsv_to_rgb, _rgb_to_hsv  # torchvision pinned (0.29.1)
 
 from pico_dist.data.augment import AugmentConfig
+from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 BLUR_SIGMA_PX = (0.5, 1.5)
 BLUR_KERNEL_PX = 2 * math.ceil(3 * BLUR_SIGMA_PX[1]) + 1  # 11: OpenCV's kernel for the largest sigma on uint8
 

@@ -27,9 +27,13 @@ class PseudoDepthConfig:
     filled; seed: point sampling seed. Every field is part of the cache key (by name and value)."""
 
     n_points: int | None = None
+    """Model points splatted per map; null: every point of the model."""
     fill_iterations: int = 8
+    """Neighbour-averaging passes that fill holes between splatted points."""
     support_kernel_px: int = 7
+    """Side of the closing kernel that bounds where holes may be filled, px."""
     seed: int = 0
+    """Seed of the point sample."""
 
 
 def splat_min_depth(points_cam: np.ndarray, K: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Reader for the SurgRIPE layout exactly as the organisers ship it (DESIGN §1).
+"""Reader for the SurgRIPE layout exactly as the organisers ship it (docs/design/data.md).
 
 ```
 <root>/<TOOL>/<SPLIT>/image/<i>.png  mask/<i>.png  pose/<i>.npy  config.yaml  joint.npy  [depth/<i>.npy]
@@ -38,8 +38,8 @@ from pico_dist.geometry.so3 import ROTATION_ATOL, rotation_problems
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 #: Plausible norm of a pose's translation, mm. An endoscope sees the instrument at a few centimetres (SurgRIPE's
-#: wrist at about 50-150 mm, DESIGN §1); nothing closer than 5 mm to the lens is in focus and nothing beyond 1 m is
-#: inside a patient. A pose written in metres has a norm of about 0.05-0.2 (below the lower bound), one in
+#: wrist at about 50-150 mm, docs/design/data.md); nothing closer than 5 mm to the lens is in focus and nothing
+#: beyond 1 m is inside a patient. A pose written in metres has a norm of about 0.05-0.2 (below the lower bound), one in
 #: micrometres 5e4 or more (above the upper bound).
 MIN_TRANSLATION_MM = 5.0
 MAX_TRANSLATION_MM = 1000.0

@@ -29,7 +29,9 @@ class DetectorConfig:
 
     input_width: int = 256
     input_height: int = 144
-    width: int = 8  # width 16 localised no better in the same training time and ran 2.4x slower (README)
+    # width 16 localises no better in the same training time and runs slower: benchmarks/detector_choice.py
+    # (benchmarks/results/detector_choice.json; docs/realtime.md, "The crop detector")
+    width: int = 8
     epochs: int = 30
     batch_size: int = 8
     lr: float = 3e-3

@@ -3,7 +3,8 @@
 ``JointSegNet`` takes the whole frame resized to the detector's input size (W_in, H_in) (multiples of 16) and gives
 the joint's mask logits at stride 4; `pico_dist.detect.boxes` turns the map into candidate boxes with a confidence.
 `DetectorGraph` is what runs at inference and is exported: resized RGB frames as uint8 in (normalised in the graph),
-probabilities out. Chosen over a torchvision detector by measurement (README, "The real-time path").
+probabilities out. Chosen over a torchvision detector by `benchmarks/detector_choice.py`
+(benchmarks/results/detector_choice.json; docs/realtime.md, "The crop detector").
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from pico_dist.data.dataset import IMAGENET_MEAN, IMAGENET_STD
+from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 
 #: The network's output stride (input px per map cell).
 OUTPUT_STRIDE = 4
@@ -71,9 +72,9 @@ class DetectorGraph(nn.Module):
 
 
 def resize_frame(rgb: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
-    """A frame rgb (H,W,3) uint8 resized to the detector input (W_in, H_in) -> (H_in, W_in, 3) uint8. Bilinear:
-    0.1 ms a frame here, where area interpolation took 1.4-3 ms of the 16.7 ms a 60 FPS frame has; training and
-    inference both resize with this function."""
+    """A frame rgb (H,W,3) uint8 resized to the detector input (W_in, H_in) -> (H_in, W_in, 3) uint8. Bilinear,
+    not area interpolation: the real-time path resizes every frame within a 60 FPS frame's 16.7 ms, and area
+    interpolation of a full frame costs far more of it; training and inference both resize with this function."""
     return cv2.resize(rgb, input_size, interpolation=cv2.INTER_LINEAR)
 
 

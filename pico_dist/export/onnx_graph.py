@@ -4,8 +4,9 @@
 rotation values (ONNX has no SVD: `pico_dist.geometry.pose_encoding.predicted_pose` projects them beside the graph),
 or for the 6D head ``R`` (B,3,3) (Gram-Schmidt exports), then ``xy`` (B,2) and ``z`` (B,) as the network gives them.
 Both graphs are exported with torch's dynamo exporter (the legacy one fails on the pose branch's adaptive pooling,
-DESIGN §6) with a dynamic batch axis, and written as one self-contained ``.onnx`` file (no ``.onnx.data`` beside it,
-so that copying or logging the file carries the weights; fine under protobuf's 2 GB limit: ResNet-50 is ~100 MB).
+docs/design/stack.md) with a dynamic batch axis, and written as one self-contained ``.onnx`` file (no ``.onnx.data``
+beside it, so that copying or logging the file carries the weights; fine under protobuf's 2 GB limit: ResNet-50 is
+~100 MB).
 """
 
 from __future__ import annotations

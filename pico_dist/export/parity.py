@@ -1,8 +1,9 @@
 """Parity of the exported pose graph with PyTorch on real frames: the raw outputs and the final poses.
 
 Both paths decode with the same `predicted_pose` (the ONNX outputs' SVD beside the graph), so the pose difference
-measures the graph alone. Tolerances (`PARITY_TOLERANCE`, README "The real-time path"): measured on the demo's model,
-3e-7 in the raw rotation values and 3e-5 ° / 2e-5 mm in the poses, two to three orders under them.
+measures the graph alone. Tolerances (`PARITY_TOLERANCE`; docs/realtime.md,
+"`pico-dist export`"): orders of magnitude above fp32 rounding, so that an export fails on a graph that computes
+something else, not on rounding; each export's ``parity.json`` records the differences it found.
 """
 
 from __future__ import annotations

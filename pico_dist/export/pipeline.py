@@ -31,7 +31,7 @@ from pico_dist.infer.session import ort_session
 from pico_dist.infer.spec import DetectorSpec, ModelSpec, write_spec
 from pico_dist.io import refuse_non_empty, staged_folder
 from pico_dist.train.config import JobConfig
-from pico_dist.train.evaluate import load_trained_model
+from pico_dist.train.model_state import load_trained_model
 
 #: What the export is called in `refuse_non_empty`'s message.
 EXPORT = "pico-dist export"

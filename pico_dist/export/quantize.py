@@ -4,7 +4,7 @@ QDQ format, per-channel int8 weights, uint8 activations (onnxruntime's recommend
 it natively), MinMax calibration over the crops of ``calibration_frames`` TRAIN frames (the ground-truth mask box,
 no augmentation), after onnxruntime's pre-processing (shape inference, graph optimisation). The accuracy change is
 the INT8 graph's official metrics minus the fp32 graph's on TEST (same crops); `INT8_BOUND` is what the export
-accepts without a warning (README "The real-time path").
+accepts without a warning (docs/realtime.md, "`pico-dist export`").
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from pico_dist.metrics import add_distance_mm, add_pass, cmd_pass, rot_error_deg
 INT8_BOUND: dict[str, float] = {"rot_error_deg": 1.0, "trans_error_mm": 0.5, "add_10": -0.02}
 
 #: The official metrics whose change is reported (and logged as ``export/int8_delta/<name>``). Not ADD-S: its
-#: nearest-neighbour search over joint.npy took 10 s per graph on 40 frames here, 40 % of the export.
+#: nearest-neighbour search over joint.npy, per frame and per graph, would dominate the export's time.
 DELTA_METRICS = ("rot_error_deg", "trans_error_mm", "add_10", "add_mean_mm", "cmd5")
 
 

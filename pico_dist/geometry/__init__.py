@@ -1,7 +1,10 @@
-"""Pure geometry shared by every other module: rotations, pinhole camera, crop-relative pose encoding.
+"""Pure geometry shared by every other module: rotations, pinhole camera, crop-relative pose encoding (and the
+network's length unit it encodes z in).
 
 The names below are imported lazily (PEP 562), so that ``pico_dist.geometry.so3`` (numpy only) can be imported
 by the data reader and the metrics without importing torch.
+
+Layer: foundation. May import: nothing.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Crop-relative translation encoding (DESIGN §5, PoseCNN-style, as in the paper).
+"""Crop-relative translation encoding (docs/design/geometry.md, PoseCNN-style, as in the paper).
 
 A camera translation ``t_mm`` (3,) is encoded as
 - ``xy`` (2,): the projection of the model origin (the joint origin), normalised to [0, 1] inside the crop
@@ -31,6 +31,11 @@ import torch
 from torch import Tensor
 
 from pico_dist.geometry.rotations import project_to_so3, rotation_6d_to_matrix
+
+#: The network's unit of length (mm): its z and depth outputs are multiples of it (an untrained net starts near one
+#: unit, a laparoscopic distance; `pico_dist.models.pico`), and the length loss terms (translation_z, points) are
+#: measured in it (`pico_dist.losses.terms`).
+LENGTH_UNIT_MM = 100.0
 
 #: The keys of a crop (`crop_frame`; a `PICODataset` item has them too) that `predicted_pose` reads.
 CROP_KEYS = ("K_full", "box", "z_to_mm", "R_crop")

@@ -11,10 +11,10 @@ spacing among its 8 nearest points, so that a point landing in a gap of a sparse
 measured against the sparse part). The same is done for ``S⁻¹`` (the set against the moved set), and the larger of
 the two 99th percentiles is the residual. A feature that ``S`` does not map onto the shape lands where the shape
 has no points, and it cannot hide under the 99th percentile unless it holds less than 1 % of the points (a mean
-dilutes it: issue 15's lug, 27 % of the points, raised the mean residual by half). Dividing by the spacing keeps
+dilutes it: the lugged box of tests/test_symmetry.py). Dividing by the spacing keeps
 the measure fair for uneven sampling (STL vertices, a part sampled 10× denser). The **sampling floor** is the same
 quantile of each point's distance to its nearest *other* point: what an exact symmetry of a randomly sampled shape
-gives, since a moved point is then one more random sample (exact symmetries measure 0.9-1.0 floors). An element
+gives, since a moved point is then one more random sample (an exact symmetry's residual is about one floor). An element
 passes when its residual is at most ``tol``, by default ``TOL_FACTOR`` (1.5) floors, after the translation that
 best aligns the moved set is fitted (so that the centre's sampling error does not count against a symmetry).
 
@@ -33,10 +33,10 @@ and the closure is redone) and made **exact**: an approximate finite group is av
 its angles are exactly 360°·p/n, the axes of a D2 exactly orthogonal, products exactly elements. The whole group
 is then turned onto the principal axes (Q G Qᵀ, still exact) when its axes are within 3° of them and the data fit
 the turned group no worse (mean squared ratio): the principal axes of a random sample deviate from the shape's by
-about as much as a refined fit does in a volume sample (≈0.5° for 4,000 points in a 12 mm box), by ten times more
-on a surface, so the data decide. The elements are as exact as the data allow: a pose turned exactly 180° about
-a box's axis gets a symmetry-aware error under 1e-6° for an exactly symmetric sample, 0.2-1.3° (mean 0.6°, 8
-samples) for 4,000 random points in issue 15's 12 mm box, under 0.2° for 6,000 on its surface.
+about as much as a refined fit does in a volume sample, and by much more on a surface, so the data decide. The
+elements are as exact as the data allow: exact for an exactly symmetric sample, within the sample's own asymmetry
+for random points (tests/test_symmetry.py bounds the symmetry-aware error of a pose turned 180° about a box's
+axis, the box sampled in its volume and on its surface).
 
 **A continuous axis** (a cylinder, a cone): when turns about a principal axis (or about the axis of a grid
 candidate) by four unrelated angles (52.6°, 84.9°, 137.5°, 169.9°) all pass, the axis is ``continuous_axis`` and
@@ -48,8 +48,9 @@ raises ValueError.
 
 Limits: a symmetry is found when the data show it; a part sampled far more sparsely than its neighbour (16× in
 area, with gaps wider than the dense part's spacing at the border) can fail it, giving a smaller group (the safe
-side: ``rot_error_sym_deg`` then forgives less). Time (2 cores): about 0.3 s for a 30,000-point asymmetric joint,
-1-2 s for a symmetric 30,000-point surface, up to 10 s for an isotropic one (a cube: the full grid).
+side: ``rot_error_sym_deg`` then forgives less). Time: a symmetric set costs more than an asymmetric
+one (refinement, closure), an isotropic one (a cube: the full grid) the most; `pico_dist.data.model_symmetry`
+caches the result.
 
 - `nn_residual_mm`, `self_similarity`: the mean one-sided nearest-neighbour residual (mm) and its smallest value over
   rotations of at least ``min_angle_deg``, how far a model is from any turn of 30° or more (a large value proves
@@ -73,8 +74,8 @@ SPACING_K = 6
 LANDING_K = 8
 #: The quantile of the two-sided residual (and of the sampling floor).
 QUANTILE = 0.99
-#: Default tolerance: this many times the sampling floor (exact symmetries of random samples measure 0.9-1.0 floors,
-#: a 30° turn of the issue's box, sampled in its volume where an error hides best, 2 floors).
+#: Default tolerance: this many times the sampling floor: above what an exact symmetry of a random sample gives
+#: (about one floor), below a near miss such as a 30° turn of a box sampled in its volume, where an error hides best.
 TOL_FACTOR = 1.5
 #: Eigenvalue spread (λ_max − λ_min) / λ_max under which the inertia is treated as isotropic (full search).
 ISOTROPIC_SPREAD = 0.1
@@ -416,8 +417,8 @@ def _polish(S: _Sampled, R: np.ndarray, iters: int = 20) -> np.ndarray:
     """R (3,3) refined further with soft correspondences (EM-ICP): each moved point is paired with the mean of its
     LANDING_K nearest points weighted by exp(−d²/2ℓ²), ℓ the spacing where it lands, both ways, then Kabsch;
     until it moves < 1e-5 rad. Nearest-neighbour ICP stops wherever the pairs stop changing, which on a coarse
-    sample is anywhere within a fraction of the spacing; the soft pairs follow a smooth objective, and halve the
-    error of the fit on the issue's 4,000-point box (mean over 8 samples 1.0° -> 0.7°, worst 2.6° -> 1.4°)."""
+    sample is anywhere within a fraction of the spacing; the soft pairs follow a smooth objective, so the fit
+    ends nearer the rotation the whole sample supports."""
     P = S.X[S.fit]
     t = _fit_translation(S, R, iters=2)
     for _ in range(iters):
@@ -662,8 +663,7 @@ def _snap_axes(S: _Sampled, G: np.ndarray, tol: float) -> tuple[np.ndarray, np.n
     """(group, residuals (G,)) of the exact group G (G,3,3), turned onto the principal axes (`_principal_turn`,
     Q G Qᵀ: still exact) if every element still passes and the data fit it no worse; None if G itself fails.
     The principal axes of a random sample deviate from the shape's by about as much as a refined fit does on a
-    volume sample (≈0.5° on 4,000 points in a 12 mm box), and by ten times more on a surface sample: the data
-    decide."""
+    volume sample, and by much more on a surface sample: the data decide."""
     residuals, fit = _fit_stats(S, G[1:])
     if (residuals > tol).any():
         return None

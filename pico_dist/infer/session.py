@@ -34,8 +34,8 @@ def ort_session(
     Its threads do not spin once a run ends unless ``spinning`` (``session.intra_op.allow_spinning``): the detector
     and the pose graph run one after the other on every batch, and with spinning on, the threads of the session
     that just ran spin on for a while and take the cores from the next one — `benchmarks/ort_spinning.py` measures
-    the pair both ways. (One pool shared by all sessions is not an option: onnxruntime then refuses every session
-    made with a pool of its own, its quantiser's included.)"""
+    the pair both ways (benchmarks/results/ort_spinning.json). (One pool shared by all sessions is not an option:
+    onnxruntime then refuses every session made with a pool of its own, its quantiser's included.)"""
     import onnxruntime as ort
 
     path = Path(path)

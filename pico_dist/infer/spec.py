@@ -19,7 +19,7 @@ import numpy as np
 SPEC_FILE = "model.json"
 FORMAT_VERSION = 1
 
-#: The camera convention of ``K`` and of the poses the path outputs (SurgRIPE's, DESIGN §1).
+#: The camera convention of ``K`` and of the poses the path outputs (SurgRIPE's, docs/design/data.md).
 K_CONVENTION = (
     "OpenCV pinhole, K (3x3, row-major) of the full frame in px, distortion zero; x_cam = R x_model + t, t in mm; "
     "pixel centres at integer coordinates, crop boxes (x0, y0, x1, y1) are pixel edges"

@@ -1,8 +1,11 @@
-"""PICO's loss terms, their registry, weights and the ablation presets."""
+"""PICO's loss terms, their registry, weights and the ablation presets. The terms read the network's outputs by
+their keys and units (`pico_dist.geometry.pose_encoding`); nothing here imports the network.
+
+Layer: losses/metrics. May import: choices, geometry.
+"""
 
 from pico_dist.losses.config import (
     DECODER_TERMS,
-    PAPER_ROWS,
     PRESETS,
     REGISTRY,
     LossConfig,
@@ -15,7 +18,6 @@ from pico_dist.losses.config import (
 
 __all__ = [
     "DECODER_TERMS",
-    "PAPER_ROWS",
     "PRESETS",
     "REGISTRY",
     "LossConfig",

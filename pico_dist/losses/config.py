@@ -43,15 +43,6 @@ PRESETS: dict[LossPreset, dict[str, float]] = {
     "full-soft": {**_RT, "seg": 1.0, "depth": 1.0, "points": 1.0, "projection_soft": 1.0},
 }
 
-#: preset -> the "losses" label of the paper's Table 2 (published_ablation.csv).
-PAPER_ROWS: dict[str, str] = {
-    "rt": "translation+rotation",
-    "rt+seg": "+seg",
-    "rt+depth": "+depth",
-    "rt+seg+depth": "+seg+depth",
-    "full": "+seg+depth+points+projection",
-}
-
 
 class NonFiniteLossError(FloatingPointError):
     """A loss term is NaN or infinite; the message names the terms."""
@@ -64,14 +55,27 @@ class LossConfig:
     options of the terms that have any. The weights the loss uses are `resolved_weights` (preset, then overrides)."""
 
     preset: LossPreset = "full"
-    weights: dict[str, float] = field(default_factory=dict)  # overrides of the preset's weights, by term name
+    """A preset of weighted terms: the rows of the paper's Table 2 (rt, rt+seg, rt+depth, rt+seg+depth, full) and
+    full-soft (full with the differentiable projection term)."""
+    weights: dict[str, float] = field(default_factory=dict)
+    """Per-term weight overrides by term name (`loss.weights.seg=2`): 0 turns a preset's term off, a weight for a
+    term the preset lacks adds it."""
     depth_si_lambda: float = 1.0
+    """λ of the depth term, mean(d²) − λ·mean(d)² over log-depth errors d: 1.0 is scale invariant, 0 the mean
+    squared log error."""
     projection_hull: ProjectionHull = "concave"
+    """Hull of the projected model points in the projection term: concave (the paper) or convex."""
     projection_hull_ratio: float = 0.3
+    """Concavity of the concave hull (shapely's ratio: 0 most concave, 1 the convex hull)."""
     projection_hull_points: int = 256
+    """Projected model points the hull is built from."""
     soft_points: int = 512
+    """projection_soft: projected points splatted into the soft silhouette."""
     soft_grid_px: int = 56
+    """projection_soft: about this many pixels a side of the grid the soft silhouette is drawn on (the crop
+    pooled by ``image_size // soft_grid_px``)."""
     soft_sigma_px: float = 1.0
+    """projection_soft: Gaussian width of each splatted point, in grid pixels."""
 
     def __post_init__(self) -> None:
         check_choices(self)

@@ -2,7 +2,8 @@
 
 Every term takes the network output ``out`` and a batch from `PICODataset` and returns the per-sample loss (B,);
 `compute_losses` averages it (so that validation can gather per-sample values across ranks exactly).
-Units are chosen so that no term dominates at initialisation (measured: see README, "Loss units"):
+Units are chosen so that no term dominates at initialisation (docs/design/losses.md; `benchmarks/step_cost.py`
+records every term for an untrained network: ``initial_loss_terms`` in benchmarks/results/step_cost.json):
 - seg, projection: Dice (dimensionless, [0,1]);
 - depth: the scale-invariant log loss (dimensionless);
 - rotation: geodesic angle in radians;
@@ -20,9 +21,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from pico_dist.geometry.camera import project, transform_points
-from pico_dist.geometry.pose_encoding import predicted_pose  # the one decoding: outputs + crop -> [R|t]
+from pico_dist.geometry.pose_encoding import LENGTH_UNIT_MM, predicted_pose  # the one decoding: outputs + crop -> [R|t]
 from pico_dist.geometry.rotations import geodesic_angle
-from pico_dist.models.pico import LENGTH_UNIT_MM
 
 Batch = dict
 Output = dict[str, Tensor]

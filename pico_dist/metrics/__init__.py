@@ -1,4 +1,7 @@
-"""Official pose metrics (DESIGN §2): per-frame errors, strict thresholds, and the `pose_metrics` summary."""
+"""Official pose metrics (docs/design/metrics.md): per-frame errors, strict thresholds, the `pose_metrics` summary.
+
+Layer: losses/metrics. May import: geometry.
+"""
 
 from pico_dist.metrics.pose import (
     PER_FRAME_KEYS,

@@ -1,4 +1,5 @@
-"""Official SurgRIPE / PICO pose metrics (DESIGN §2), numpy, in the style of bop_toolkit's ``pose_error.py``.
+"""Official SurgRIPE / PICO pose metrics (docs/design/metrics.md), numpy, in the style of bop_toolkit's
+``pose_error.py``.
 
 Conventions: ``x_cam = R @ x_model + t`` (OpenCV camera, +z forward), rotations R (3,3), translations t (3,) in
 mm, model points (M,3) in mm, intrinsics K (3,3) in px. Every per-frame function is vectorised over a leading
@@ -200,8 +201,8 @@ def _model_tree(pts: np.ndarray) -> tuple[cKDTree, np.ndarray]:
     """(KD-tree of pts (M,3), pts in the tree's leaf order) for the model-frame ADD-S, cached by the points' bytes.
 
     The query points are taken in the tree's order, so that consecutive queries visit the same leaves (cache
-    friendly). ``balanced_tree=False`` (sliding midpoint) builds a tree that answers far queries about twice as
-    fast as the median split does.
+    friendly). ``balanced_tree=False`` (sliding midpoint) builds a tree that answers far queries faster than
+    the median split does.
     """
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     key = (pts.shape, hashlib.blake2b(pts.tobytes(), digest_size=16).digest())
@@ -331,7 +332,8 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class PoseMetrics:
-    """Means over ``n_frames`` frames of the official metrics (DESIGN §2); accuracies are fractions in [0, 1].
+    """Means over ``n_frames`` frames of the official metrics (docs/design/metrics.md); accuracies are fractions in
+    [0, 1].
 
     ``per_frame`` maps each name in `PER_FRAME_KEYS` to a read-only (N,) array; ``per_frame_pass`` maps
     ``add_10``, ``adds_10``, ``proj2d_5px``, ``cmd5`` to read-only (N,) bool arrays.
@@ -385,6 +387,97 @@ def _check_pose_batch(name: str, P: np.ndarray) -> np.ndarray:
     return P
 
 
+def _check_model_points(model_points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(model_points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"model_points must have shape (M,3), got {pts.shape}")
+    if pts.shape[0] == 0:
+        raise ValueError("model_points is empty (M == 0)")
+    if not np.isfinite(pts).all():
+        raise ValueError("model_points has non-finite values (NaN/inf)")
+    return pts
+
+
+def _check_diameter(diameter_mm: float) -> float:
+    d = float(diameter_mm)
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"diameter_mm must be a positive finite number, got {diameter_mm!r}")
+    return d
+
+
+def _check_K(K: np.ndarray, n: int) -> np.ndarray:
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) and K.shape != (n, 3, 3):
+        raise ValueError(f"K must be (3,3) or (N,3,3) with N={n}, got {K.shape}")
+    if not np.isfinite(K).all():
+        raise ValueError("K has non-finite values (NaN/inf)")
+    return K
+
+
+def _check_gt_rotations(R_gt: np.ndarray) -> None:
+    """ValueError naming the frames whose ground-truth rotation is no rotation (`ROTATION_TOL`) or a reflection."""
+    orthonormal, proper = rotation_flags(R_gt, ROTATION_TOL)
+    bad = np.flatnonzero(~orthonormal)
+    if bad.size:
+        raise ValueError(
+            f"R_gt is not a rotation (max|RᵀR − I| >= {ROTATION_TOL}) in frames {bad[:10].tolist()} "
+            f"(max deviation {orthonormality_error(R_gt).max():.3g})"
+        )
+    refl = np.flatnonzero(~proper)
+    if refl.size:
+        raise ValueError(f"R_gt is a reflection (det <= 0), not a rotation, in frames {refl[:10].tolist()}")
+
+
+def _per_frame_errors(
+    P_pred: np.ndarray, P_gt: np.ndarray, pts: np.ndarray, K: np.ndarray, symmetries: np.ndarray | None
+) -> dict[str, np.ndarray]:
+    """Every `PER_FRAME_KEYS` error (N,) of checked poses (`pose_metrics` checks them)."""
+    R_pred, t_pred = P_pred[:, :, :3], P_pred[:, :, 3]
+    R_gt, t_gt = P_gt[:, :, :3], P_gt[:, :, 3]
+    return {
+        "trans_error_mm": trans_error_mm(t_pred, t_gt),
+        "rot_error_deg": rot_error_deg(R_pred, R_gt),
+        "rot_error_sym_deg": rot_error_sym_deg(R_pred, R_gt, symmetries),
+        "add_mm": add_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
+        "adds_mm": adds_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
+        "proj2d_px": proj2d_distance_px(R_pred, t_pred, R_gt, t_gt, pts, K),
+        "xy_error_mm": xy_error_mm(t_pred, t_gt),
+        "z_error_mm": z_error_mm(t_pred, t_gt),
+    }
+
+
+def _pass_flags(per: Mapping[str, np.ndarray], diameter_mm: float) -> dict[str, np.ndarray]:
+    """The strict thresholds' flags (N,) of `_per_frame_errors`: ``add_10``, ``adds_10``, ``proj2d_5px``, ``cmd5``."""
+    return {
+        "add_10": add_pass(per["add_mm"], diameter_mm),
+        "adds_10": add_pass(per["adds_mm"], diameter_mm),
+        "proj2d_5px": proj2d_pass(per["proj2d_px"]),
+        "cmd5": cmd_pass(per["trans_error_mm"], per["rot_error_deg"]),
+    }
+
+
+def _summary(per: Mapping[str, np.ndarray], passes: Mapping[str, np.ndarray], n: int) -> PoseMetrics:
+    """The means (and Spearman correlations) of the per-frame errors and flags, with read-only copies of both."""
+    return PoseMetrics(
+        trans_error_mm=float(per["trans_error_mm"].mean()),
+        rot_error_deg=float(per["rot_error_deg"].mean()),
+        rot_error_sym_deg=float(per["rot_error_sym_deg"].mean()),
+        add_10=float(passes["add_10"].mean()),
+        add_mean_mm=float(per["add_mm"].mean()),
+        adds_10=float(passes["adds_10"].mean()),
+        adds_mean_mm=float(per["adds_mm"].mean()),
+        proj2d_5px=float(passes["proj2d_5px"].mean()),
+        cmd5=float(passes["cmd5"].mean()),
+        xy_error_mm=float(per["xy_error_mm"].mean()),
+        z_error_mm=float(per["z_error_mm"].mean()),
+        spearman_z_add=spearman(per["z_error_mm"], per["add_mm"]),
+        spearman_xy_add=spearman(per["xy_error_mm"], per["add_mm"]),
+        n_frames=n,
+        per_frame=MappingProxyType({k: _readonly(v) for k, v in per.items()}),
+        per_frame_pass=MappingProxyType({k: _readonly(v) for k, v in passes.items()}),
+    )
+
+
 def pose_metrics(
     P_pred: np.ndarray,
     P_gt: np.ndarray,
@@ -406,69 +499,9 @@ def pose_metrics(
     n = P_pred.shape[0]
     if P_gt.shape[0] != n:
         raise ValueError(f"P_pred has {n} frames but P_gt has {P_gt.shape[0]}")
-
-    pts = np.asarray(model_points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"model_points must have shape (M,3), got {pts.shape}")
-    if pts.shape[0] == 0:
-        raise ValueError("model_points is empty (M == 0)")
-    if not np.isfinite(pts).all():
-        raise ValueError("model_points has non-finite values (NaN/inf)")
-
-    d = float(diameter_mm)
-    if not (math.isfinite(d) and d > 0):
-        raise ValueError(f"diameter_mm must be a positive finite number, got {diameter_mm!r}")
-
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3) and K.shape != (n, 3, 3):
-        raise ValueError(f"K must be (3,3) or (N,3,3) with N={n}, got {K.shape}")
-    if not np.isfinite(K).all():
-        raise ValueError("K has non-finite values (NaN/inf)")
-
-    R_pred, t_pred = P_pred[:, :, :3], P_pred[:, :, 3]
-    R_gt, t_gt = P_gt[:, :, :3], P_gt[:, :, 3]
-    orthonormal, proper = rotation_flags(R_gt, ROTATION_TOL)
-    bad = np.flatnonzero(~orthonormal)
-    if bad.size:
-        raise ValueError(
-            f"R_gt is not a rotation (max|RᵀR − I| >= {ROTATION_TOL}) in frames {bad[:10].tolist()} "
-            f"(max deviation {orthonormality_error(R_gt).max():.3g})"
-        )
-    refl = np.flatnonzero(~proper)
-    if refl.size:
-        raise ValueError(f"R_gt is a reflection (det <= 0), not a rotation, in frames {refl[:10].tolist()}")
-
-    per = {
-        "trans_error_mm": trans_error_mm(t_pred, t_gt),
-        "rot_error_deg": rot_error_deg(R_pred, R_gt),
-        "rot_error_sym_deg": rot_error_sym_deg(R_pred, R_gt, symmetries),
-        "add_mm": add_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
-        "adds_mm": adds_distance_mm(R_pred, t_pred, R_gt, t_gt, pts),
-        "proj2d_px": proj2d_distance_px(R_pred, t_pred, R_gt, t_gt, pts, K),
-        "xy_error_mm": xy_error_mm(t_pred, t_gt),
-        "z_error_mm": z_error_mm(t_pred, t_gt),
-    }
-    passes = {
-        "add_10": add_pass(per["add_mm"], d),
-        "adds_10": add_pass(per["adds_mm"], d),
-        "proj2d_5px": proj2d_pass(per["proj2d_px"]),
-        "cmd5": cmd_pass(per["trans_error_mm"], per["rot_error_deg"]),
-    }
-    return PoseMetrics(
-        trans_error_mm=float(per["trans_error_mm"].mean()),
-        rot_error_deg=float(per["rot_error_deg"].mean()),
-        rot_error_sym_deg=float(per["rot_error_sym_deg"].mean()),
-        add_10=float(passes["add_10"].mean()),
-        add_mean_mm=float(per["add_mm"].mean()),
-        adds_10=float(passes["adds_10"].mean()),
-        adds_mean_mm=float(per["adds_mm"].mean()),
-        proj2d_5px=float(passes["proj2d_5px"].mean()),
-        cmd5=float(passes["cmd5"].mean()),
-        xy_error_mm=float(per["xy_error_mm"].mean()),
-        z_error_mm=float(per["z_error_mm"].mean()),
-        spearman_z_add=spearman(per["z_error_mm"], per["add_mm"]),
-        spearman_xy_add=spearman(per["xy_error_mm"], per["add_mm"]),
-        n_frames=n,
-        per_frame=MappingProxyType({k: _readonly(v) for k, v in per.items()}),
-        per_frame_pass=MappingProxyType({k: _readonly(v) for k, v in passes.items()}),
-    )
+    pts = _check_model_points(model_points)
+    d = _check_diameter(diameter_mm)
+    K = _check_K(K, n)
+    _check_gt_rotations(P_gt[:, :, :3])
+    per = _per_frame_errors(P_pred, P_gt, pts, K, symmetries)
+    return _summary(per, _pass_flags(per, d), n)

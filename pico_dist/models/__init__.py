@@ -1,5 +1,8 @@
-"""The PICO network (U-Net, ResNet encoder, seg/depth heads, pose branch)."""
+"""The PICO network (U-Net, ResNet encoder, seg/depth heads, pose branch).
 
-from pico_dist.models.pico import LENGTH_UNIT_MM, PICO, count_flops, count_parameters
+Layer: model. May import: geometry.
+"""
 
-__all__ = ["LENGTH_UNIT_MM", "PICO", "count_flops", "count_parameters"]
+from pico_dist.models.pico import PICO, count_flops, count_parameters
+
+__all__ = ["PICO", "count_flops", "count_parameters"]

@@ -20,10 +20,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from pico_dist.geometry.pose_encoding import LENGTH_UNIT_MM
 from pico_dist.geometry.rotations import project_to_so3, rotation_6d_to_matrix
 from pico_dist.models.encoder import ResNetEncoder
-
-LENGTH_UNIT_MM = 100.0
 
 
 def conv_bn_relu(cin: int, cout: int) -> nn.Sequential:

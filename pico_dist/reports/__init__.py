@@ -1,6 +1,9 @@
 """Reports: our metrics beside the PICO paper's published figures (tables as Markdown/CSV, PNG plots).
 
-Imports `pico_dist.metrics` only (no torch, no data/train); matplotlib is needed only by the plot functions.
+``import pico_dist.reports`` imports no torch, cv2, shapely or matplotlib (tested): matplotlib is imported by the
+plot functions, cv2 by `pico_dist.reports.pose_grid` only.
+
+Layer: losses/metrics. May import: metrics.
 """
 
 from pico_dist.reports.plots import error_decomposition_plot, training_curves_plot

@@ -11,10 +11,9 @@ test mean). The interval is the percentile interval of the draws.
 Why both stages: with 3 seeds, resampling seeds alone gives 10 distinct values; resampling frames alone ignores
 that another seed trains another network. Resampling both is conservative when the seeds agree (frame noise is
 then counted twice, up to twice the variance), which errs towards "not resolved". It is too narrow when a few
-seeds differ by more than their frame noise: simulated with 50 frames a seed, the 95% interval covered the truth
-97% of the time for 3 seeds that agree, 96% for 5 seeds whose offsets have the sd of a seed's frame mean, and
-89% for 3 seeds whose offsets have 1.4 times it. With one seed the interval is over the test frames only: it
-says nothing of another seed.
+seeds differ by more than their frame noise: a few seeds show little of their own spread
+(tests/test_ablation_report.py checks the coverage on simulated sweeps). With one seed the interval is over the
+test frames only: it says nothing of another seed.
 
 Pure numpy, seeded: the same inputs and ``seed`` give the same interval.
 """

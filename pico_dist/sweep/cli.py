@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from pico_dist.cli import non_negative_int, positive_int
+from pico_dist.arguments import non_negative_int, positive_int
 from pico_dist.errors import run_reporting_errors
 from pico_dist.sweep.driver import SweepOptions, SweepResult
 

@@ -36,16 +36,12 @@ from typing import Any
 
 from pico_dist.io import atomic_write
 from pico_dist.sweep.preflight import check_trial_data, trial_configs
+from pico_dist.sweep.space import describe_space
 from pico_dist.sweep.trial import TrialSpec, run_trial
-from pico_dist.train.run_names import sweep_run_name
-from pico_dist.train.tracking import (
-    MlflowServer,
-    browse_lines,
-    check_tracking_uri,
-    ensure_experiment,
-    free_port,
-    resolve_tracking_uri,
-)
+from pico_dist.tracking.run_names import sweep_run_name
+from pico_dist.tracking.server import MlflowServer, free_port
+from pico_dist.tracking.ui import browse_lines, ensure_experiment
+from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri
 
 
 @dataclass
@@ -352,14 +348,8 @@ def run_sweep(
     start = time.perf_counter()
     check_trial_data(trial_configs(opts.config, opts.overrides, opts.data_root, param_space))
     sweep_dir = opts.sweep_dir
-    sweep_dir.mkdir(parents=True, exist_ok=True)
-    state_file = sweep_dir / "sweep.json"
-    previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
-    sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
-    # The sweep's id first (its parent run is tagged with it), before a server, Ray or a run starts: a driver killed
-    # from here on leaves a sweep.json that --resume continues.
-    state = {**previous, "sweep_id": sweep_id, "options": asdict(opts)}
-    write_state(state_file, state)
+    state_file, previous, state = _start_state(opts, sweep_dir)
+    sweep_id = state["sweep_id"]
     ray_session = ExitStack()  # disconnects from Ray at the end when this sweep connected (stops a local Ray)
 
     def start_ray() -> None:
@@ -367,40 +357,73 @@ def run_sweep(
             ray_session.callback(_shutdown_ray)
 
     with ray_session, tracking_server(opts.tracking_uri, start_ray) as (uri, _):
-        parent_name, tags = sweep_run_name(opts.name, param_space), {**opts.tags, "sweep_id": sweep_id}
+        parent_name, tags = sweep_run_name(opts.name, describe_space(param_space)), {**opts.tags, "sweep_id": sweep_id}
         parent = start_parent_run(
             uri, opts.experiment, parent_name, previous.get("parent_run_id"), tags, resume=opts.resume
         )
         write_state(state_file, {**state, "parent_run_id": parent, "tracking_uri": uri})  # before any trial starts
         browse = "\n".join(sweep_browse_lines(resolve_tracking_uri(opts.tracking_uri), uri, parent, sweep_id))
-        spec = TrialSpec(
-            config=str(Path(opts.config).resolve()),
-            overrides=tuple(opts.overrides),
-            data_root=str(Path(opts.data_root).resolve()) if opts.data_root else None,
-            sweep_dir=str(sweep_dir),
-            sweep_id=sweep_id,
-            tracking_uri=uri,
-            experiment=opts.experiment,
-            parent_run_id=parent,
-            workers_per_trial=workers_per_trial,
-            gpus_per_worker=1.0 if opts.gpus_per_trial > 0 and workers_per_trial > 1 else 0.0,
-            cpus_per_worker=opts.cpus_per_trial,
-            checkpoint_every=opts.checkpoint_every,
-            **(spec_extra or {}),
-        )
+        spec = _trial_spec(opts, sweep_dir, sweep_id, uri, parent, workers_per_trial, spec_extra)
         status = "FAILED"
         try:
             results = build_tuner(opts, spec, param_space, tune_config_kw or {}, workers_per_trial).fit()
-            rows = rows_of(results)
-            close_unfinished_children(uri, parent)
-            result = SweepResult(sweep_dir, parent, uri, rows, time.perf_counter() - start, browse, results)
-            (sweep_dir / "trials.json").write_text(json.dumps([asdict(r) for r in rows], indent=1, default=str))
+            result = _collect(sweep_dir, results, uri, parent, start, browse)
             if on_done is not None:
                 on_done(result)
             status = "FINISHED"
         finally:
             _end_parent(uri, parent, status)
     result.wall_s = time.perf_counter() - start
+    return result
+
+
+def _start_state(opts: SweepOptions, sweep_dir: Path) -> tuple[Path, dict[str, Any], dict[str, Any]]:
+    """(``sweep.json``, the state a resumed sweep left in it, the state written now): the sweep's id first (its
+    parent run is tagged with it), before a server, Ray or a run starts, so that a driver killed from here on leaves
+    a sweep.json that --resume continues."""
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    state_file = sweep_dir / "sweep.json"
+    previous = json.loads(state_file.read_text()) if opts.resume and state_file.is_file() else {}
+    sweep_id = previous.get("sweep_id") or f"{opts.name}-{uuid.uuid4().hex[:8]}"
+    state = {**previous, "sweep_id": sweep_id, "options": asdict(opts)}
+    write_state(state_file, state)
+    return state_file, previous, state
+
+
+def _trial_spec(
+    opts: SweepOptions,
+    sweep_dir: Path,
+    sweep_id: str,
+    uri: str,
+    parent: str,
+    workers_per_trial: int,
+    spec_extra: dict[str, Any] | None,
+) -> TrialSpec:
+    """What every trial of the sweep is given: the base config and overrides, folders, tracking, resources."""
+    return TrialSpec(
+        config=str(Path(opts.config).resolve()),
+        overrides=tuple(opts.overrides),
+        data_root=str(Path(opts.data_root).resolve()) if opts.data_root else None,
+        sweep_dir=str(sweep_dir),
+        sweep_id=sweep_id,
+        tracking_uri=uri,
+        experiment=opts.experiment,
+        parent_run_id=parent,
+        workers_per_trial=workers_per_trial,
+        gpus_per_worker=1.0 if opts.gpus_per_trial > 0 and workers_per_trial > 1 else 0.0,
+        cpus_per_worker=opts.cpus_per_trial,
+        checkpoint_every=opts.checkpoint_every,
+        **(spec_extra or {}),
+    )
+
+
+def _collect(sweep_dir: Path, results, uri: str, parent: str, start: float, browse: str) -> SweepResult:
+    """The fitted Tuner's outcome (``start``: the sweep's `time.perf_counter`): one row per trial (also written to
+    ``trials.json``), the child runs Tune left RUNNING closed."""
+    rows = rows_of(results)
+    close_unfinished_children(uri, parent)
+    result = SweepResult(sweep_dir, parent, uri, rows, time.perf_counter() - start, browse, results)
+    (sweep_dir / "trials.json").write_text(json.dumps([asdict(r) for r in rows], indent=1, default=str))
     return result
 
 

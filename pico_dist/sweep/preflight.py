@@ -38,7 +38,7 @@ def trial_points(param_space: Mapping[str, Any]) -> list[dict[str, Any]]:
     """The points of ``param_space`` worth checking: every combination of the grids' values (what Tune runs), each
     with every sampled key at its first value, its second ... (bounds of a range, a choice's categories), so that each
     value appears once without the product of all of them. ``{"loss.preset": grid_search(["rt", "full"]),
-    "train.lr": loguniform(1e-4, 1e-2)}`` -> rt and full, each at lr 1e-4 and at 1e-2."""
+    "train.optimizer.lr": loguniform(1e-4, 1e-2)}`` -> rt and full, each at lr 1e-4 and at 1e-2."""
     grids = {
         k: v["grid_search"] for k, v in param_space.items() if isinstance(v, Mapping) and set(v) == {"grid_search"}
     }

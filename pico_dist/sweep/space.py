@@ -1,5 +1,6 @@
 """Search spaces as dotted config keys: ``{"loss.preset": ..., "data.tool": ..., "train.seed": ...}`` is what a
-trial receives, and each key becomes a ``key=value`` override of the sweep's base config."""
+trial receives, and each key becomes a ``key=value`` override of the sweep's base config; a space in words
+(`describe_space`: ``preset=rt,full × tool=LND × seed=0,1``) names the sweep's parent run."""
 
 from __future__ import annotations
 
@@ -57,6 +58,61 @@ def trial_label(params: Mapping[str, Any]) -> str:
     if weights:
         return "w:" + ",".join(f"{k}={float(v):.3g}" for k, v in sorted(weights.items()))
     return ",".join(f"{k}={v}" for k, v in params.items()) or "trial"
+
+
+def _short(key: str) -> str:
+    """The last part of a dotted key: ``loss.preset`` -> ``preset``."""
+    return key.rsplit(".", 1)[-1]
+
+
+def _number(x: Any) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+def _is_grid(value: Any) -> bool:
+    return isinstance(value, Mapping) and "grid_search" in value
+
+
+def _is_sampled(value: Any) -> bool:
+    """A Tune domain (``tune.choice``, ``tune.uniform``, ``tune.loguniform``, ``tune.randint``...), by duck type."""
+    if isinstance(value, str | int | float | bool | Mapping) or value is None:
+        return False
+    return hasattr(value, "categories") or (hasattr(value, "lower") and hasattr(value, "upper"))
+
+
+def describe_domain(value: Any) -> str:
+    """One search-space entry in words: a Tune ``grid_search`` dict -> ``rt,full``; a sampled domain ->
+    ``loguniform(0.1, 10)``, ``uniform(0, 1)``, ``choice(a,b)``; a constant as is."""
+    if _is_grid(value):
+        return ",".join(_number(v) for v in value["grid_search"])
+    if _is_sampled(value) and hasattr(value, "categories"):
+        return "choice(" + ",".join(_number(v) for v in value.categories) + ")"
+    if _is_sampled(value):
+        sampler = getattr(value, "sampler", None)
+        sampler = type(getattr(sampler, "sampler", sampler)).__name__.lower()  # a quantized sampler wraps one
+        kind = "loguniform" if "log" in sampler else "randint" if type(value).__name__ == "Integer" else "uniform"
+        return f"{kind}({_number(value.lower)}, {_number(value.upper)})"
+    return _number(value)
+
+
+def describe_space(space: Mapping[str, Any]) -> str:
+    """A search space in one line: ``preset=rt,full × tool=LND × seed=0,1``; keys sampled from the same domain are
+    grouped, ``preset=full × 7 loss.weights.* ~ loguniform(0.1, 10)``."""
+    parts: list[str] = []
+    sampled: dict[str, list[str]] = {}
+    for key, value in space.items():
+        text = describe_domain(value)
+        if _is_sampled(value):
+            sampled.setdefault(text, []).append(key)
+        else:
+            parts.append(f"{_short(key)}={text}")
+    for text, keys in sampled.items():
+        prefix = keys[0].rsplit(".", 1)[0] if "." in keys[0] else ""
+        if len(keys) > 1 and prefix and all(k.startswith(prefix + ".") for k in keys):
+            parts.append(f"{len(keys)} {prefix}.* ~ {text}")
+        else:
+            parts.append(f"{','.join(_short(k) for k in keys)} ~ {text}")
+    return " × ".join(parts)
 
 
 #: Named objectives of the loss-weight search (all minimised): weighted sums of logged validation values.

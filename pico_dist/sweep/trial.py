@@ -5,7 +5,7 @@ run writes to ``<sweep_dir>/trials/<trial_id>/`` (stable across retries) and rep
 Tune, with its checkpoint folder (``last.pt``, ``best.pt``) every ``checkpoint_every`` epochs. A retried trial
 (its process killed, FailureConfig) resumes from ``last.pt`` — found in its folder, or restored from Tune's
 checkpoint on another node — instead of starting at epoch 0. Early stopping happens inside the loop
-(``train.patience``, all ranks agree), so the trial ends on its own and frees its resources.
+(``train.early_stopping.patience``, all ranks agree), so the trial ends on its own and frees its resources.
 
 With ``workers_per_trial > 1`` the trial is a Ray Train V2 `TorchTrainer` whose workers each run `train` (Ray
 Train sets up torch.distributed; the Accelerator joins it, ``cpu=True`` on CPU-only nodes); rank 0 reports.
@@ -40,7 +40,7 @@ from typing import Any
 from pico_dist.io import atomic_link
 from pico_dist.sweep.space import objective_value, overrides_of, trial_label
 
-#: The keys of an ablation-grid trial, whose run is named by the default `pico_dist.train.run_names.run_name`.
+#: The keys of an ablation-grid trial, whose run is named by `pico_dist.train.loop.default_run_name`.
 ABLATION_KEYS = frozenset({"loss.preset", "data.tool", "train.seed"})
 
 
@@ -90,8 +90,8 @@ def trial_overrides(spec: TrialSpec, params: dict[str, Any], out_dir: Path, tria
         *spec.overrides,
         *data,
         *overrides_of(params),
-        f"train.output_dir={out_dir}",
-        "train.resume=auto",
+        f"train.output.dir={out_dir}",
+        "train.output.resume=auto",
         *tracking,
     ]
 
@@ -279,7 +279,7 @@ def _train_and_report(
     from pico_dist.train.loop import EpochEnd, train
 
     cfg = load_config(config, overrides)
-    out_dir = Path(cfg.train.output_dir)
+    out_dir = Path(cfg.train.output.dir)
     _reset_accelerate_state()
 
     def on_epoch_end(e: EpochEnd) -> None:

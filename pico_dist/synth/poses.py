@@ -161,7 +161,8 @@ def sample_pose(
 
 
 def prior_ranges(prior: str) -> dict[str, object]:
-    """The ranges of ``prior`` as plain values (for synth.json and the README)."""
+    """The ranges of ``prior`` as plain values (for synth.json and benchmarks/pose_priors.py; the table in
+    docs/data.md, "Pose priors")."""
     if prior == "surgripe":
         return {
             "prior": prior,

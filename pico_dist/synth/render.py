@@ -253,6 +253,61 @@ def _fragments(p: np.ndarray, W: int, H: int) -> tuple[np.ndarray, np.ndarray, n
     return tri[inside], x[inside], y[inside], lam[inside]
 
 
+def _visible_faces(
+    mesh: Mesh, K: np.ndarray, W: int, H: int, cull_backfaces: bool, near_mm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(face indices (F',), projected vertices (F',3,2) px, vertex depths (F',3) mm) of the faces that can be seen:
+    every vertex at z >= ``near_mm``, facing the camera when ``cull_backfaces``, the projection touching the image."""
+    tri_v = mesh.vertices[mesh.faces]  # (F,3,3)
+    keep = (tri_v[:, :, 2] >= near_mm).all(axis=1)
+    if cull_backfaces:
+        n = np.cross(tri_v[:, 1] - tri_v[:, 0], tri_v[:, 2] - tri_v[:, 0])
+        keep &= np.einsum("fi,fi->f", n, tri_v.sum(axis=1)) < 0
+    face_idx = np.flatnonzero(keep)
+    tv = tri_v[face_idx]
+    z = tv[:, :, 2]
+    uvw = tv @ K.T
+    p = uvw[:, :, :2] / uvw[:, :, 2:3]
+    # drop faces whose projection misses the image entirely (cheap early-out)
+    on = (p[:, :, 0].max(1) >= 0) & (p[:, :, 0].min(1) <= W - 1) & (p[:, :, 1].max(1) >= 0)
+    on &= p[:, :, 1].min(1) <= H - 1
+    return face_idx[on], p[on], z[on]
+
+
+def _depth_test(
+    tri: np.ndarray, lam: np.ndarray, z: np.ndarray, pix: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the fragments nearest the camera at each pixel (indices), every fragment's depth (M,) mm and
+    perspective-correct barycentrics (M,3)) of fragments on faces ``tri`` with screen barycentrics ``lam`` at
+    pixels ``pix``; ``z`` the faces' vertex depths."""
+    # perspective-correct: 1/z is affine in screen space
+    inv_z = lam / z[tri]  # (M,3)
+    s = inv_z.sum(axis=1)
+    depth = 1.0 / s
+    bary = inv_z / s[:, None]
+    order = np.lexsort((depth, pix))  # by pixel, then nearest first
+    pix_sorted = pix[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = pix_sorted[1:] != pix_sorted[:-1]
+    return order[first], depth, bary
+
+
+def _pixel_normals(
+    mesh: Mesh, faces: np.ndarray, bary: np.ndarray, x: np.ndarray, y: np.ndarray, K: np.ndarray
+) -> np.ndarray:
+    """Unit normals (M,3) at pixels (x, y) on ``faces``, interpolated from the vertex normals with ``bary`` and
+    turned to face the camera; zeros when the mesh has no normals."""
+    if mesh.normals is None:
+        return np.zeros((len(faces), 3))
+    nrm = np.einsum("mk,mkj->mj", bary, mesh.normals[mesh.faces[faces]])
+    nrm /= np.maximum(_row_norm(nrm), 1e-12)
+    # make normals face the camera (view ray = pixel direction)
+    ray = np.stack([(x - K[0, 2]) / K[0, 0], (y - K[1, 2]) / K[1, 1], np.ones(len(faces))], 1)
+    flip = np.einsum("mj,mj->m", nrm, ray) > 0
+    nrm[flip] *= -1.0
+    return nrm
+
+
 def rasterize(
     mesh: Mesh,
     K: np.ndarray,
@@ -271,44 +326,14 @@ def rasterize(
     if len(mesh.faces) == 0:
         return empty_buffer(size)
     K = np.asarray(K, dtype=np.float64)
-    tri_v = mesh.vertices[mesh.faces]  # (F,3,3)
-    keep = (tri_v[:, :, 2] >= near_mm).all(axis=1)
-    if cull_backfaces:
-        n = np.cross(tri_v[:, 1] - tri_v[:, 0], tri_v[:, 2] - tri_v[:, 0])
-        keep &= np.einsum("fi,fi->f", n, tri_v.sum(axis=1)) < 0
-    face_idx = np.flatnonzero(keep)
-    tv = tri_v[face_idx]
-    z = tv[:, :, 2]
-    uvw = tv @ K.T
-    p = uvw[:, :, :2] / uvw[:, :, 2:3]
-    # drop faces whose projection misses the image entirely (cheap early-out)
-    on = (p[:, :, 0].max(1) >= 0) & (p[:, :, 0].min(1) <= W - 1) & (p[:, :, 1].max(1) >= 0)
-    on &= p[:, :, 1].min(1) <= H - 1
-    face_idx, p, z = face_idx[on], p[on], z[on]
+    face_idx, p, z = _visible_faces(mesh, K, W, H, cull_backfaces, near_mm)
     tri, x, y, lam = _fragments(p, W, H)
     if len(tri) == 0:
         return empty_buffer(size)
-    # perspective-correct: 1/z is affine in screen space
-    inv_z = lam / z[tri]  # (M,3)
-    s = inv_z.sum(axis=1)
-    depth = 1.0 / s
-    bary = inv_z / s[:, None]
     pix = y * W + x
-    order = np.lexsort((depth, pix))  # by pixel, then nearest first
-    pix_sorted = pix[order]
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = pix_sorted[1:] != pix_sorted[:-1]
-    win = order[first]
+    win, depth, bary = _depth_test(tri, lam, z, pix)
     faces_won = face_idx[tri[win]]
-    if mesh.normals is not None:
-        nrm = np.einsum("mk,mkj->mj", bary[win], mesh.normals[mesh.faces[faces_won]])
-        nrm /= np.maximum(_row_norm(nrm), 1e-12)
-        # make normals face the camera (view ray = pixel direction)
-        ray = np.stack([(x[win] - K[0, 2]) / K[0, 0], (y[win] - K[1, 2]) / K[1, 1], np.ones(len(win))], 1)
-        flip = np.einsum("mj,mj->m", nrm, ray) > 0
-        nrm[flip] *= -1.0
-    else:
-        nrm = np.zeros((len(win), 3))
+    nrm = _pixel_normals(mesh, faces_won, bary[win], x[win], y[win], K)
     return RasterBuffer(
         size=(W, H),
         px_index=pix[win],

@@ -4,7 +4,7 @@ Every command reads them from the environment, as MLflow's own client does: ``ML
 ``MLFLOW_TRACKING_PASSWORD`` (HTTP basic auth; each, when unset, from ``~/.mlflow/credentials``, section
 ``[mlflow]``, keys ``mlflow_tracking_username`` / ``mlflow_tracking_password``), else ``MLFLOW_TRACKING_TOKEN`` (a
 bearer token). MLflow's client sends them itself; the project's own requests to the server
-(`pico_dist.train.tracking.check_tracking_uri`'s health check and `probe_login`) send them through `request_auth`.
+(`pico_dist.tracking.uri.check_tracking_uri`'s health check and `probe_login`) send them through `request_auth`.
 
 What goes wrong, in one line each (`TrackingAuthError`, bad input: exit code 1):
 

@@ -44,7 +44,9 @@ from typing import Any
 
 import numpy as np
 
-#: The outbox's folder in a run folder (``<train.output_dir>/tracking-outbox``).
+from pico_dist.tracking.datasets import DUPLICATE_KEY_MARKERS
+
+#: The outbox's folder in a run folder (``<train.output.dir>/tracking-outbox``).
 OUTBOX_DIRNAME = "tracking-outbox"
 #: How long `Outbox.close` waits for the queue to drain before it writes the rest to disk (seconds).
 FLUSH_TIMEOUT_ENV = "PICO_TRACKING_FLUSH_TIMEOUT_S"
@@ -162,15 +164,13 @@ def is_permanent(error: BaseException) -> bool:
     """Whether sending again cannot help: the server refused the record itself (HTTP 400 or 404 and the like: a param
     logged again with another value, a deleted run) or an artifact file is gone. A connection error, a timeout, a 5xx,
     401/403 (credentials) and 408/429 are worth another try; so is a duplicate-key answer (two processes inserting the
-    same dataset at once: `pico_dist.train.tracking.retry_on_duplicate_key`)."""
+    same dataset at once: `pico_dist.tracking.datasets.retry_on_duplicate_key`)."""
     from mlflow.exceptions import MlflowException
 
     if isinstance(error, FileNotFoundError):
         return True
     if not isinstance(error, MlflowException):
         return False
-    from pico_dist.train.tracking import DUPLICATE_KEY_MARKERS
-
     if any(m in str(error) for m in DUPLICATE_KEY_MARKERS):
         return False
     code = error.get_http_status_code()
@@ -439,7 +439,7 @@ def outbox_folder(path: str | Path) -> Path:
         return p
     raise FileNotFoundError(
         f"{p}: no tracking outbox there (no {OUTBOX_DIRNAME}/ and no *{SPOOL_SUFFIX} files); pass the run folder "
-        f"(train.output_dir) or its {OUTBOX_DIRNAME}/"
+        f"(train.output.dir) or its {OUTBOX_DIRNAME}/"
     )
 
 
@@ -495,7 +495,7 @@ def replay(
 ) -> ReplayReport:
     """Send the outbox files of ``path`` (`outbox_folder`) in the order they were written, each to the tracking URI
     it names (or ``tracking_uri``), and delete each once sent. ``check(uri)`` runs once per URI before its first
-    send (`pico_dist.train.tracking.check_tracking_uri`: a store that does not answer fails in one line).
+    send (`pico_dist.tracking.uri.check_tracking_uri`: a store that does not answer fails in one line).
     A failed send raises `pico_dist.errors.TrackingUnavailable` and keeps the count of records sent (``.sent``
     beside the file), so replaying again sends the rest and nothing twice; a record the server refuses
     (`is_permanent`) is skipped with a warning."""

@@ -37,8 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--overwrite",
         action="store_true",
-        help="with train.resume=none: start a new run in a train.output_dir that holds a previous one, replacing its "
-        "checkpoints, config, history and evaluation (by default train.py refuses)",
+        help="with train.output.resume=none: start a new run in a train.output.dir that holds a previous one, "
+        "replacing its checkpoints, config, history and evaluation (by default train.py refuses)",
     )
     parser.add_argument("overrides", nargs="*", help="section.key=value")
     return parser

@@ -4,17 +4,24 @@
 Its sections are the dataclasses the code itself takes, defined beside the code: ``data`` is
 `pico_dist.data.dataset.DataConfig` (with the crop fields of `CropConfig`, ``data.augment`` = `AugmentConfig`,
 ``data.pseudo_depth`` = `PseudoDepthConfig`), ``loss`` is `pico_dist.losses.LossConfig`; ``model``, ``train``,
-``eval`` and ``tracking`` are defined here. Every leaf is a dotted key (``data.augment.roll_deg``,
-``loss.weights.rotation``), which is how overrides and sweeps name it. Choices are ``typing.Literal`` fields, which
-OmegaConf (>= 2.4) validates; `ConfigError` names the key and, for a choice, the allowed values read from the type.
+``eval`` and ``tracking`` are defined here, ``train`` as one section per concept (``train.optimizer``,
+``train.schedule``, ``train.precision``, ``train.early_stopping``, ``train.output``). Every leaf is a dotted key
+(``data.augment.roll_deg``, ``train.optimizer.lr``), which is how overrides and sweeps name it, and has an
+attribute docstring (the generated config reference shows it). Every section is a frozen dataclass that checks its
+own fields in ``__post_init__`` (`FieldValueError`, which becomes a `ConfigError` naming the dotted key); change one
+with `dataclasses.replace`. Choices are ``typing.Literal`` fields, which OmegaConf (>= 2.4) validates; `ConfigError`
+names the key and, for a choice, the allowed values read from the type.
 A config stored by an earlier version (``<output_dir>/config.yaml``, a checkpoint's ``config``) loads through
-`config_from_dict`: the schema has only gained keys since (with defaults that keep the old behaviour), and a stored
+`config_from_dict`: the schema has gained keys since (with defaults that keep the old behaviour) and renamed some
+(`RENAMED_KEYS`, read by their new names; in a YAML file or an override with a `RenamedKeyWarning`), and a stored
 key it no longer has fails with one message saying what to do (tested against fixtures in tests/data/old_configs).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,7 +31,7 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
-from pico_dist.choices import FieldValueError, field_type, literal_values, not_one_of
+from pico_dist.choices import FieldValueError, check_choices, field_type, literal_values, not_one_of
 from pico_dist.data.dataset import DataConfig
 from pico_dist.losses import LossConfig
 
@@ -36,120 +43,286 @@ class ConfigError(ValueError):
     """A configuration file or override is invalid; the message names the key."""
 
 
-@dataclass
+class RenamedKeyWarning(FutureWarning):
+    """A YAML file or an override names a key by its old name (`RENAMED_KEYS`); the message names the key now."""
+
+
+#: Keys renamed when ``train`` was split into one section per concept: old dotted key -> the key now; None: a key
+#: that never had an effect, dropped. An old key keeps working: in a stored config (`config_from_dict`: a
+#: checkpoint's ``config``, ``<output_dir>/config.yaml``) silently, in a YAML file or an override with one
+#: `RenamedKeyWarning` naming the new key.
+RENAMED_KEYS: dict[str, str | None] = {
+    "train.lr": "train.optimizer.lr",
+    "train.weight_decay": "train.optimizer.weight_decay",
+    "train.clip_grad_norm": "train.optimizer.clip_grad_norm",
+    "train.lr_schedule": "train.schedule.name",
+    "train.lr_step_epochs": "train.schedule.step_epochs",
+    "train.lr_gamma": "train.schedule.gamma",
+    "train.warmup_epochs": "train.schedule.warmup_epochs",
+    "train.mixed_precision": "train.precision.mixed_precision",
+    "train.channels_last": "train.precision.channels_last",
+    "train.monitor": "train.early_stopping.monitor",
+    "train.monitor_mode": "train.early_stopping.mode",
+    "train.patience": "train.early_stopping.patience",
+    "train.min_delta": "train.early_stopping.min_delta",
+    "train.output_dir": "train.output.dir",
+    "train.resume": "train.output.resume",
+    "train.log_every_steps": None,  # read by nothing: metrics are logged once per epoch
+}
+
+
+@dataclass(frozen=True)
 class ModelSection:
+    """The config section ``model``: the network, `pico_dist.models.PICO`."""
+
     encoder: Encoder = "resnet50"
-    encoder_weights: str | None = None  # none | imagenet | <path to a state dict>
-    rotation: Literal["9d", "6d"] = "9d"  # 9d (paper: 9 values + SVD) | 6d
-    rotation_init: Literal["random", "mean"] = "random"  # random (paper) | mean: the mean training rotation
+    """The U-Net's ResNet encoder (the paper: resnet50)."""
+    encoder_weights: str | None = None
+    """The encoder's initial weights: none (random), imagenet (torchvision's ImageNet weights, downloaded once)
+    or the path to a state dict."""
+    rotation: Literal["9d", "6d"] = "9d"
+    """The rotation head's output: 9d (the paper: 9 values projected onto SO(3) by SVD) or 6d (two columns,
+    Gram-Schmidt)."""
+    rotation_init: Literal["random", "mean"] = "random"
+    """How the rotation head starts: random (the paper) or mean (it outputs the mean training rotation)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
 
 
-@dataclass
-class TrainSection:
-    epochs: int = 50
-    batch_size: int = 8  # per process
+@dataclass(frozen=True)
+class OptimizerSection:
+    """The config section ``train.optimizer``: Adam, and the clipping of its gradients."""
+
     lr: float = 1e-4
+    """Adam's learning rate, >= 0; train.schedule scales it per epoch. The paper: 1e-4."""
     weight_decay: float = 0.0
-    grad_accum_steps: int = 1
+    """Adam's weight decay (an L2 penalty added to the gradient, not AdamW's decoupled decay), >= 0; 0: none."""
     clip_grad_norm: float | None = None
-    lr_schedule: Literal["none", "cosine", "step"] = "none"
-    lr_step_epochs: int = 20
-    lr_gamma: float = 0.1
+    """Clip the gradients' total L2 norm to at most this before each optimiser step, >= 0; null or 0: no
+    clipping."""
+
+    def __post_init__(self) -> None:
+        if self.lr < 0:
+            raise FieldValueError("lr", f"must be >= 0, got {self.lr}")
+        if self.weight_decay < 0:
+            raise FieldValueError("weight_decay", f"must be >= 0, got {self.weight_decay}")
+        if self.clip_grad_norm is not None and self.clip_grad_norm < 0:
+            raise FieldValueError("clip_grad_norm", f"must be >= 0 (null or 0: no clipping), got {self.clip_grad_norm}")
+
+
+@dataclass(frozen=True)
+class ScheduleSection:
+    """The config section ``train.schedule``: the learning rate of each epoch, train.optimizer.lr times a factor: a
+    linear warm-up, then constant, cosine or step decay."""
+
+    name: Literal["none", "cosine", "step"] = "none"
+    """The decay after the warm-up: none (constant), cosine (half a cosine from lr down towards 0 at the last of
+    train.epochs) or step (times gamma every step_epochs epochs)."""
+    step_epochs: int = 20
+    """step: epochs between two decays (counted after the warm-up), >= 1."""
+    gamma: float = 0.1
+    """step: the factor of each decay, > 0."""
     warmup_epochs: int = 0
-    seed: int = 0
-    # auto: bf16 on a GPU that has it, else no; bf16 on a CPU needs AVX512-BF16 (else fp32); fp16: GPU only
+    """Epochs of linear warm-up, >= 0 (0: none): epoch e (from 0) trains at lr·(e+1)/(warmup_epochs+1)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        if self.step_epochs < 1:
+            raise FieldValueError("step_epochs", f"must be >= 1, got {self.step_epochs}")
+        if self.gamma <= 0:
+            raise FieldValueError("gamma", f"must be > 0, got {self.gamma}")
+        if self.warmup_epochs < 0:
+            raise FieldValueError("warmup_epochs", f"must be >= 0 (0: no warm-up), got {self.warmup_epochs}")
+
+
+@dataclass(frozen=True)
+class PrecisionSection:
+    """The config section ``train.precision``: the number format and memory order the network computes in."""
+
     mixed_precision: Literal["auto", "no", "bf16", "fp16"] = "auto"
-    sync_batchnorm: bool = False  # SyncBatchNorm across ranks (GPU only)
-    channels_last: bool = False  # channels-last memory order (faster convolutions with bf16 on CPUs and GPUs)
-    patience: int = 10  # early stop after this many epochs without improvement
+    """Autocast: auto (bf16 on a GPU that has it, else no), no (fp32), bf16 (on a CPU only with native bf16,
+    AVX512-BF16/AMX, else fp32 with a warning) or fp16 (GPU only). Quote no in YAML ('no')."""
+    channels_last: bool = False
+    """Channels-last memory order of the network and its input: faster convolutions with bf16 on CPUs and on GPUs'
+    tensor cores; the same values."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+
+
+@dataclass(frozen=True)
+class EarlyStoppingSection:
+    """The config section ``train.early_stopping``: the validation value judged after each epoch; it picks the
+    best checkpoint (best.pt) and ends the run once it stops improving."""
+
     monitor: str = "val/loss"
-    monitor_mode: Literal["min", "max"] = "min"
+    """The value judged: a key of the epoch's logs (val/loss, val/rot_error_deg, val/trans_error_mm, ...; a key
+    that is not logged fails after the first epoch, naming those that are)."""
+    mode: Literal["min", "max"] = "min"
+    """min: lower is better (losses, errors); max: higher is better."""
+    patience: int = 10
+    """Stop after this many epochs in a row without improvement, >= 1 (the paper: 10); train.epochs or more: never
+    stop early."""
     min_delta: float = 0.0
-    resume: str = "none"  # none | auto (continue from <output_dir>/checkpoints/last.pt) | <path>
-    output_dir: str = "runs/pico"
+    """An improvement must beat the best value so far by more than this, in the monitored value's unit; >= 0."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        if not self.monitor:
+            raise FieldValueError("monitor", "is empty; name a logged value, e.g. val/loss")
+        if self.patience < 1:
+            raise FieldValueError("patience", f"must be >= 1, got {self.patience}")
+        if self.min_delta < 0:
+            raise FieldValueError("min_delta", f"must be >= 0, got {self.min_delta}")
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    """The config section ``train.output``: the run folder, and whether the run continues an earlier one."""
+
+    dir: str = "runs/pico"
+    """The run folder: config.yaml, checkpoints/ (last.pt, best.pt), history.json, summary.json, eval/,
+    training_curves.png and the tracking outbox."""
+    resume: str = "none"
+    """none: a new run (refused in a folder holding a previous run, unless --overwrite); auto: continue from
+    <dir>/checkpoints/last.pt if it exists, else start afresh (sweep trials, restarted jobs); a path: continue from
+    that checkpoint."""
+
+    def __post_init__(self) -> None:
+        if not self.dir:
+            raise FieldValueError("dir", "is empty; name the run folder, e.g. runs/pico")
+        if not self.resume:
+            raise FieldValueError("resume", "is empty; none, auto or the path of a checkpoint")
+
+
+@dataclass(frozen=True)
+class TrainSection:
+    """The config section ``train``: the loop itself (epochs, batches, accumulation, seed) and, one section each, the
+    optimiser, the learning-rate schedule, the precision, early stopping and the run folder."""
+
+    epochs: int = 50
+    """Epochs to train at most (early stopping may end the run sooner), > 0. The paper: 50."""
+    batch_size: int = 8
+    """Frames per training (and validation) batch per process, > 0; the global batch is batch_size × processes ×
+    grad_accum_steps. The paper: 8."""
+    grad_accum_steps: int = 1
+    """Batches whose gradients are averaged into each optimiser step, > 0."""
+    seed: int = 0
+    """Seed of the initial weights, the shuffling and the augmentation (epoch e draws from seed + e, so a resumed
+    run draws as an uninterrupted one). The training/validation split has its own, data.split_seed."""
+    sync_batchnorm: bool = False
+    """Batch-norm statistics over the batches of all processes (SyncBatchNorm), not each process's own; used on
+    GPUs with more than one process."""
     max_steps_per_epoch: int | None = None
-    log_every_steps: int = 10
+    """End each epoch after this many batches, >= 1 (smoke runs); null: every batch of the training set."""
+    optimizer: OptimizerSection = field(default_factory=OptimizerSection)
+    """The optimiser (`train.optimizer.*`)."""
+    schedule: ScheduleSection = field(default_factory=ScheduleSection)
+    """The learning rate per epoch (`train.schedule.*`)."""
+    precision: PrecisionSection = field(default_factory=PrecisionSection)
+    """Mixed precision and memory order (`train.precision.*`)."""
+    early_stopping: EarlyStoppingSection = field(default_factory=EarlyStoppingSection)
+    """The monitored value, best checkpoint and early stop (`train.early_stopping.*`)."""
+    output: OutputSection = field(default_factory=OutputSection)
+    """The run folder and resuming (`train.output.*`)."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "grad_accum_steps"):
+            value = getattr(self, name)
+            if value <= 0:
+                raise FieldValueError(name, f"must be > 0, got {value}")
+        if self.max_steps_per_epoch is not None and self.max_steps_per_epoch < 1:
+            raise FieldValueError(
+                "max_steps_per_epoch", f"must be >= 1 (or null: every batch), got {self.max_steps_per_epoch}"
+            )
 
 
-@dataclass
+@dataclass(frozen=True)
 class EvalSection:
+    """The config section ``eval``: the evaluation on the test splits after training."""
+
     at_end: bool = True
+    """Evaluate on eval.splits after training, with the checkpoint eval.checkpoint."""
     splits: list[str] = field(default_factory=lambda: ["TEST", "TEST_OCC"])
-    # The headline's crop boxes. detector (the paper's test-time protocol): the most confident box of eval.detector
-    # (`pico-dist train-detector`) + margin; without eval.detector, a warning and the mask boxes. mask: the
-    # ground-truth mask box + margin, an upper bound, always evaluated beside the headline.
+    """The test splits evaluated (SurgRIPE's TEST and TEST_OCC)."""
     box_source: Literal["mask", "detector"] = "detector"
-    detector: str | None = None  # a detector.pt (or its folder), for box_source=detector
+    """The headline's crop boxes. detector (the paper's test-time protocol): the most confident box of
+    eval.detector plus margin_px; without eval.detector, a warning and the mask boxes. mask: the ground-truth
+    mask box plus margin_px, an upper bound, always evaluated beside the headline."""
+    detector: str | None = None
+    """A detector.pt written by `pico-dist train-detector` (or its folder), for box_source=detector."""
     batch_size: int = 16
+    """Frames per evaluation batch, > 0."""
     checkpoint: Literal["best", "last"] = "best"
+    """Which checkpoint is evaluated: best (by train.early_stopping.monitor) or last."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        if self.batch_size <= 0:
+            raise FieldValueError("batch_size", f"must be > 0, got {self.batch_size}")
+        if self.at_end and not self.splits:
+            raise FieldValueError(
+                "splits", "is empty; name the splits to evaluate (e.g. [TEST, TEST_OCC]) or set eval.at_end=false"
+            )
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrackingSection:
+    """The config section ``tracking``: the MLflow run of the training (its params are the flattened config)."""
+
     enabled: bool = True
-    tracking_uri: str | None = None  # default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db
+    """Log the run to MLflow."""
+    tracking_uri: str | None = None
+    """The MLflow tracking URI (a server's http(s) URL, sqlite:///..., postgresql://...); null:
+    $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db."""
     experiment: str = "pico"
-    run_name: str | None = None  # default: <preset>-<tool>-<encoder>-s<seed>, e.g. full-LND-resnet18-s0
+    """The MLflow experiment the run goes to (created when missing)."""
+    run_name: str | None = None
+    """The run's name; null: <preset>-<tool>-<encoder>-s<seed>, e.g. full-LND-resnet18-s0."""
     log_checkpoint: bool = True
-    parent_run_id: str | None = None  # nest this run under a parent run (a sweep's trials)
-    tags: dict[str, str] = field(default_factory=dict)  # extra tags of the run (a sweep's id and trial)
-    # MLflow's system metrics (CPU, memory, GPU utilisation and memory): null = on when training on a GPU
+    """Log the evaluated checkpoint as a run artifact."""
+    parent_run_id: str | None = None
+    """Nest this run under a parent run (a sweep's trials under the sweep's run)."""
+    tags: dict[str, str] = field(default_factory=dict)
+    """Extra tags of the run (a sweep's id and trial)."""
     system_metrics: bool | None = None
-    system_metrics_interval_s: float | None = None  # sampling interval; null: MLflow's (10 s)
-    pose_images_every: int = 5  # every N epochs, a grid of validation crops with predicted/true axes; 0: never
-    pose_images_count: int = 8  # crops in that grid
+    """MLflow's system metrics (CPU, memory, GPU utilisation and memory); null: on when training on a GPU."""
+    system_metrics_interval_s: float | None = None
+    """Their sampling interval, s; null: MLflow's (10 s)."""
+    pose_images_every: int = 5
+    """Every N epochs, log a grid of validation crops with the predicted and true axes drawn, >= 0; 0: never."""
+    pose_images_count: int = 8
+    """Crops in that grid, > 0."""
+
+    def __post_init__(self) -> None:
+        if self.pose_images_every < 0:
+            raise FieldValueError("pose_images_every", f"must be >= 0 (0: never), got {self.pose_images_every}")
+        if self.pose_images_count <= 0:
+            raise FieldValueError("pose_images_count", f"must be > 0, got {self.pose_images_count}")
+        if self.system_metrics_interval_s is not None and self.system_metrics_interval_s <= 0:
+            raise FieldValueError("system_metrics_interval_s", f"must be > 0, got {self.system_metrics_interval_s}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class JobConfig:
+    """The whole job: one field per config section (YAML's top-level keys)."""
+
     data: DataConfig = field(default_factory=DataConfig)
+    """Which frames, how an item is built and loaded (`data.*`)."""
     model: ModelSection = field(default_factory=ModelSection)
+    """The network (`model.*`)."""
     loss: LossConfig = field(default_factory=LossConfig)
+    """The weighted loss terms (`loss.*`)."""
     train: TrainSection = field(default_factory=TrainSection)
+    """The training loop and its optimiser, schedule, precision, early stopping and run folder (`train.*`)."""
     eval: EvalSection = field(default_factory=EvalSection)
+    """The evaluation on the test splits after training (`eval.*`)."""
     tracking: TrackingSection = field(default_factory=TrackingSection)
+    """The MLflow run (`tracking.*`)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _validate(cfg: JobConfig) -> None:
-    """What the types cannot say (choices, unknown loss terms and negative weights are checked on the way in)."""
-    positive = {
-        "train.epochs": cfg.train.epochs,
-        "train.batch_size": cfg.train.batch_size,
-        "train.grad_accum_steps": cfg.train.grad_accum_steps,
-        "data.image_size": cfg.data.image_size,
-        "eval.batch_size": cfg.eval.batch_size,
-    }
-    for key, value in positive.items():
-        if value <= 0:
-            raise ConfigError(f"{key}: must be > 0, got {value}")
-    d = cfg.data
-    if d.max_frames is not None and d.max_frames < 1:
-        raise ConfigError(f"data.max_frames: must be >= 1 (or null: every TRAIN frame), got {d.max_frames}")
-    if not 0.0 <= d.val_fraction < 1.0:
-        raise ConfigError(f"data.val_fraction: must be in [0, 1), got {d.val_fraction}")
-    if d.num_workers < 0:
-        raise ConfigError(f"data.num_workers: must be >= 0 (0: load in the main process), got {d.num_workers}")
-    if d.n_model_points <= 0:
-        raise ConfigError(f"data.n_model_points: must be > 0, got {d.n_model_points}")
-    if cfg.eval.at_end and not cfg.eval.splits:
-        raise ConfigError("eval.splits: is empty; name the splits to evaluate (e.g. [TEST, TEST_OCC]) or set "
-                          "eval.at_end=false")  # fmt: skip
-    if cfg.data.image_size % 32:
-        raise ConfigError(
-            f"data.image_size: must be a multiple of 32 (the encoder's stride), got {cfg.data.image_size}"
-        )
-    if cfg.train.lr < 0:
-        raise ConfigError(f"train.lr: must be >= 0, got {cfg.train.lr}")
-    t = cfg.tracking
-    if t.pose_images_every < 0:
-        raise ConfigError(f"tracking.pose_images_every: must be >= 0 (0: never), got {t.pose_images_every}")
-    if t.pose_images_count <= 0:
-        raise ConfigError(f"tracking.pose_images_count: must be > 0, got {t.pose_images_count}")
-    if t.system_metrics_interval_s is not None and t.system_metrics_interval_s <= 0:
-        raise ConfigError(f"tracking.system_metrics_interval_s: must be > 0, got {t.system_metrics_interval_s}")
 
 
 def _config_error(e: OmegaConfBaseException, where: str) -> ConfigError:
@@ -181,17 +354,73 @@ def _to_object(node: DictConfig, prefix: str = "") -> Any:
 
 
 def _build(layers: list[Any], where: str) -> JobConfig:
+    """The config of the merged layers. Each section checks its own fields (`FieldValueError` in its
+    ``__post_init__``, OmegaConf the types and ``Literal`` choices); no check spans two sections yet."""
     try:
-        cfg: JobConfig = _to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), *layers))
+        return _to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), *layers))
     except OmegaConfBaseException as e:
         raise _config_error(e, where) from e
     except ConfigError as e:
         raise ConfigError(f"{e}{where}") from e
-    try:
-        _validate(cfg)
-    except ConfigError as e:
-        raise ConfigError(f"{e}{where}") from e
-    return cfg
+
+
+def renamed_key(key: str) -> tuple[str | None, str | None]:
+    """(the key now, the old key it was written with) of a dotted key (or one below it) per `RENAMED_KEYS`:
+    ``train.lr`` -> ``("train.optimizer.lr", "train.lr")``; ``(None, old)`` for a dropped key; ``(key, None)``
+    for a key that was not renamed."""
+    for old, new in RENAMED_KEYS.items():
+        if key == old or key.startswith(f"{old}."):
+            return (None if new is None else new + key[len(old) :]), old
+    return key, None
+
+
+def _warn_renamed(old: str, new: str | None, where: str) -> None:
+    if new is None:
+        message = f"{old}: an old key that never had an effect (metrics are logged once per epoch), ignored{where}"
+        warnings.warn(f"{message}; remove it", RenamedKeyWarning, stacklevel=2)
+    else:
+        warnings.warn(f"{old}: an old key, read as {new}{where}; write {new}", RenamedKeyWarning, stacklevel=2)
+
+
+def _section_of(layer: dict[str, Any], path: list[str]) -> dict[str, Any] | None:
+    """The dict at ``path`` in ``layer``, made where missing (or null); None where a value that is not a mapping
+    is in the way."""
+    node: Any = layer
+    for part in path:
+        if node.get(part) is None:
+            node[part] = {}
+        node = node[part]
+        if not isinstance(node, dict):
+            return None
+    return node
+
+
+def _renamed_layer(layer: dict[str, Any], where: str | None) -> dict[str, Any]:
+    """A copy of ``layer`` (nested dicts: a stored config or a YAML file) with its old keys (`RENAMED_KEYS`) moved to
+    their new places; ``where`` `` (configs/x.yaml)``: warn once per old key, naming it (None: a stored config,
+    silently). Setting a key under both names is an error."""
+    out = copy.deepcopy(layer)
+    for old, new in RENAMED_KEYS.items():
+        *path, name = old.split(".")
+        parent: Any = out
+        for part in path:
+            parent = parent.get(part) if isinstance(parent, dict) else None
+        if not isinstance(parent, dict) or name not in parent:
+            continue
+        value = parent.pop(name)
+        if where is not None:
+            _warn_renamed(old, new, where)
+        if new is None:
+            continue
+        *new_path, new_name = new.split(".")
+        target = _section_of(out, new_path)
+        if target is None:  # e.g. train.optimizer: 5; the schema says what is wrong with it
+            parent[name] = value
+        elif new_name in target:
+            raise ConfigError(f"{old}: the old name of {new}, which is set too; keep {new}{where or ''}")
+        else:
+            target[new_name] = value
+    return out
 
 
 def yaml_problem(e: yaml.YAMLError) -> str:
@@ -235,6 +464,11 @@ def _file_layer(path: Path) -> DictConfig:
             f"{path}: the top level must be a mapping of sections (data:, model:, loss:, train:, eval:, tracking:), "
             f"got {_yaml_kind(top)}"
         )
+    if top:  # old keys (`RENAMED_KEYS`) moved to their new places, with a warning naming the file
+        given = OmegaConf.to_container(layer, resolve=False)
+        renamed = _renamed_layer(given, f" ({path})")  # type: ignore[arg-type]
+        if renamed != given:
+            layer = OmegaConf.create(renamed)
     return layer
 
 
@@ -249,7 +483,8 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
 
     An error names the key and where its value came from: ``train.epochs: must be > 0, got 0 (configs/x.yaml)`` for
     the file, ``... (override train.epochs=0)`` for the command line (the first override that makes the config
-    invalid); a file that is not YAML names its line."""
+    invalid); a file that is not YAML names its line. A key by its old name (`RENAMED_KEYS`) works, with a
+    `RenamedKeyWarning` naming the new one."""
     layers: list[Any] = []
     where = f" ({path})" if path else ""
     if path is not None:
@@ -257,6 +492,8 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     bad = [o for o in overrides if "=" not in o or not o.split("=", 1)[0].strip()]
     if bad:
         raise ConfigError(f"overrides must look like section.key=value, got {bad}")
+    renamed = _renamed_overrides(overrides)  # (the override read, as written)
+    overrides = [read for read, _ in renamed]
     if not overrides:
         return _build(layers, where)
     try:
@@ -269,7 +506,24 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     culprit = _override_of(key, overrides)
     if culprit is None and (key == "?" or path is None):
         culprit = _first_breaking(layers, overrides)
-    raise ConfigError(f"{error}{f' (override {culprit})' if culprit else where}") from error
+    shown = next((given for read, given in reversed(renamed) if read == culprit), None)  # as the user wrote it
+    raise ConfigError(f"{error}{f' (override {shown})' if shown else where}") from error
+
+
+def _renamed_overrides(overrides: Sequence[str]) -> list[tuple[str, str]]:
+    """(the override with its key now, the override as written) of each override; an old key (`RENAMED_KEYS`)
+    warns once, naming the new one; a dropped key is left out."""
+    out: list[tuple[str, str]] = []
+    for override in overrides:
+        key, text = override.split("=", 1)
+        new, old = renamed_key(key.strip())
+        if old is None:
+            out.append((override, override))
+            continue
+        _warn_renamed(old, new, f" (override {override})")
+        if new is not None:
+            out.append((f"{new}={text}", override))
+    return out
 
 
 def _override_of(key: str, overrides: Sequence[str]) -> str | None:
@@ -310,10 +564,11 @@ def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
 
 def config_from_dict(d: dict[str, Any]) -> JobConfig:
     """A JobConfig from its ``to_dict()`` form (as stored in checkpoints and ``config.yaml``), validated against
-    today's schema. Configs stored by earlier versions load unchanged (the schema only gained keys since); one that
-    does not fit says which key and what to do."""
+    today's schema. Configs stored by earlier versions load to the same values: keys added since take their defaults,
+    renamed ones (`RENAMED_KEYS`) are read by their new names, silently; one that does not fit says which key and what
+    to do."""
     try:
-        return _build([d], " (stored config)")
+        return _build([_renamed_layer(d, None)], " (stored config)")
     except ConfigError as e:
         raise ConfigError(
             f"{e} — this config was written by a different pico_dist version; edit or drop that key (a checkpoint's "
@@ -329,7 +584,7 @@ def save_config(cfg: JobConfig, path: str | Path) -> Path:
 
 
 def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """{"train": {"lr": 1e-4}} -> {"train.lr": 1e-4} (for MLflow params)."""
+    """{"train": {"optimizer": {"lr": 1e-4}}} -> {"train.optimizer.lr": 1e-4} (for MLflow params)."""
     out: dict[str, Any] = {}
     for k, v in d.items():
         key = f"{prefix}{k}"

@@ -41,9 +41,8 @@ from pico_dist.reports.tables import (
     write_csv,
     write_table,
 )
-from pico_dist.train.checkpoint import load_checkpoint
-from pico_dist.train.config import JobConfig, config_from_dict
-from pico_dist.train.model_state import check_model_state, load_model_state
+from pico_dist.train.config import JobConfig
+from pico_dist.train.model_state import load_trained_model
 
 if TYPE_CHECKING:
     from pico_dist.detect.detector import Detector
@@ -135,17 +134,6 @@ def require_splits(
     if not splits and not skip_missing:
         raise ValueError("no splits to evaluate (e.g. --splits TEST TEST_OCC)")
     return train, [SurgRIPESplit(data_root, tool, name) for name in splits]
-
-
-def load_trained_model(checkpoint: str | Path) -> tuple[PICO, JobConfig, dict[str, Any]]:
-    """Model (eval mode, CPU) and the config it was trained with, from a pico_dist checkpoint."""
-    ckpt = load_checkpoint(checkpoint)
-    cfg = config_from_dict(ckpt["config"])
-    m = cfg.model
-    check_model_state(checkpoint, ckpt["model"], None, m.encoder, m.rotation, "its config")  # before building it
-    model = PICO(m.encoder, None, m.rotation)
-    load_model_state(checkpoint, ckpt["model"], model, m.encoder, m.rotation, "its config")
-    return model.eval(), cfg, ckpt
 
 
 @torch.no_grad()
@@ -390,24 +378,36 @@ def evaluate_poses(
         report.splits.append(ev)
         sections.append(section)
     if report.splits:
-        per_split = {s.key: s.metrics for s in report.splits}
-        report.plot = error_decomposition_plot(per_split, out_dir / "error_decomposition.png")
-        analysis = error_analysis_table(per_split)
-        report.analysis_md, _ = write_table(analysis, out_dir / "error_analysis")
-        sections.append(
-            f"### Error decomposition ({headline} boxes; xy and z error against ADD; published: the paper's "
-            "analysis)\n\n" + to_markdown(analysis)
-        )
+        sections.append(_error_analysis(report, headline))
+    verdict = _against_baseline_section(report, headline)
+    if verdict:
+        sections.append(verdict)
+    report.markdown = "\n\n".join(sections)
+    (out_dir / "results.md").write_text(report.markdown + "\n")
+    return report
+
+
+def _error_analysis(report: EvalReport, headline: str) -> str:
+    """The error-decomposition plot and table of the report's splits (into ``report``); returns the Markdown
+    section."""
+    per_split = {s.key: s.metrics for s in report.splits}
+    report.plot = error_decomposition_plot(per_split, report.out_dir / "error_decomposition.png")
+    analysis = error_analysis_table(per_split)
+    report.analysis_md, _ = write_table(analysis, report.out_dir / "error_analysis")
+    return (
+        f"### Error decomposition ({headline} boxes; xy and z error against ADD; published: the paper's "
+        "analysis)\n\n" + to_markdown(analysis)
+    )
+
+
+def _against_baseline_section(report: EvalReport, headline: str) -> str | None:
+    """The Markdown section saying, per split, where the model beats the mean-pose baseline; None without splits."""
     verdict = [
         f"- {key}: better than the mean-pose baseline on {', '.join(v['better']) or 'nothing'}; "
         f"worse on {', '.join(v['worse']) or 'nothing'}"
         for key, v in report.against_baseline().items()
     ]
-    if verdict:
-        sections.append(f"### Against the baseline ({headline} boxes)\n\n" + "\n".join(verdict))
-    report.markdown = "\n\n".join(sections)
-    (out_dir / "results.md").write_text(report.markdown + "\n")
-    return report
+    return f"### Against the baseline ({headline} boxes)\n\n" + "\n".join(verdict) if verdict else None
 
 
 def evaluate_model(

@@ -37,20 +37,15 @@ from pico_dist.io import atomic_link
 from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
+from pico_dist.tracking.client import Tracker
+from pico_dist.tracking.facts import resolve_system_metrics, system_facts
 from pico_dist.tracking.outbox import OUTBOX_DIRNAME
+from pico_dist.tracking.run_names import run_name
+from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
 from pico_dist.train.model_state import check_model_state, load_model_state
-from pico_dist.train.run_names import default_run_name
-from pico_dist.train.tracking import (
-    Tracker,
-    check_tracking_uri,
-    resolve_system_metrics,
-    resolve_tracking_uri,
-    system_facts,
-    tracking_uri_source,
-)
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
 
 
@@ -79,31 +74,40 @@ class TrainResult:
 
 def resolve_mixed_precision(requested: str, cuda: bool) -> str:
     """``auto``: bf16 on a GPU that has it, else no. On a CPU, ``bf16`` runs under CPU autocast when the CPU has
-    native bf16 (AVX512-BF16 / AMX; 1.5-2x faster steps here); a CPU without it trains in fp32, with a warning
+    native bf16 (AVX512-BF16 / AMX; faster steps); a CPU without it trains in fp32, with a warning
     (the same config then runs anywhere, only slower). fp16 is GPU-only."""
     if requested == "auto":
         return "bf16" if cuda and torch.cuda.is_bf16_supported() else "no"
     if not cuda and requested == "fp16":
-        raise ValueError("train.mixed_precision=fp16 needs a GPU; use bf16 (CPUs with AVX512-BF16/AMX) or no")
+        raise ValueError("train.precision.mixed_precision=fp16 needs a GPU; use bf16 (CPUs with AVX512-BF16/AMX) or no")
     if not cuda and requested == "bf16" and not torch.cpu._is_avx512_bf16_supported():
         warnings.warn(
-            "train.mixed_precision=bf16: this CPU has no native bf16 (AVX512-BF16); training in fp32", stacklevel=2
+            "train.precision.mixed_precision=bf16: this CPU has no native bf16 (AVX512-BF16); training in fp32",
+            stacklevel=2,
         )
         return "no"
     return requested
 
 
+def default_run_name(cfg: JobConfig) -> str:
+    """The MLflow run name of ``cfg``: ``tracking.run_name`` when set, else
+    `pico_dist.tracking.run_names.run_name` of its preset, tool, encoder and seed (``full-LND-resnet18-s0``)."""
+    if cfg.tracking.run_name:
+        return cfg.tracking.run_name
+    return run_name(cfg.loss.preset, cfg.data.tool, cfg.model.encoder, cfg.train.seed)
+
+
 def build_accelerator(cfg: JobConfig, loss_cfg: LossConfig) -> Accelerator:
     """CPU (gloo) when no GPU is present; mixed precision as `resolve_mixed_precision` says."""
     cuda = torch.cuda.is_available()
-    mp = resolve_mixed_precision(cfg.train.mixed_precision, cuda)
+    mp = resolve_mixed_precision(cfg.train.precision.mixed_precision, cuda)
     # Heads that no active term reads get no gradient: DDP must then be told to expect unused parameters.
     active = set(loss_cfg.active)
     seg_used = bool(active & {"seg", "projection", "projection_soft"})
     uses_all_heads = seg_used and "depth" in active
     ddp = DistributedDataParallelKwargs(find_unused_parameters=not uses_all_heads)
     # `accelerate launch --use_deepspeed` on a CPU: DeepSpeed's CPU accelerator, and no cpu=True (which would
-    # silently replace DeepSpeed by MULTI_CPU); one process only (DESIGN §6).
+    # silently replace DeepSpeed by MULTI_CPU); one process only (docs/design/stack.md).
     deepspeed = os.environ.get("ACCELERATE_USE_DEEPSPEED", "false").lower() == "true"
     if deepspeed and not cuda:
         if int(os.environ.get("WORLD_SIZE", "1")) > 1:
@@ -144,16 +148,16 @@ def build_model(cfg: JobConfig, train_ds: PICODataset | None = None) -> PICO:
 
 def build_scheduler(optimizer: torch.optim.Optimizer, cfg: JobConfig) -> torch.optim.lr_scheduler.LambdaLR:
     """Per-epoch schedule: linear warm-up, then constant / cosine / step decay."""
-    t = cfg.train
+    s, epochs = cfg.train.schedule, cfg.train.epochs
 
     def factor(epoch: int) -> float:
-        if epoch < t.warmup_epochs:
-            return (epoch + 1) / (t.warmup_epochs + 1)
-        if t.lr_schedule == "cosine":
-            span = max(1, t.epochs - t.warmup_epochs)
-            return 0.5 * (1 + math.cos(math.pi * min(1.0, (epoch - t.warmup_epochs) / span)))
-        if t.lr_schedule == "step":
-            return t.lr_gamma ** ((epoch - t.warmup_epochs) // t.lr_step_epochs)
+        if epoch < s.warmup_epochs:
+            return (epoch + 1) / (s.warmup_epochs + 1)
+        if s.name == "cosine":
+            span = max(1, epochs - s.warmup_epochs)
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (epoch - s.warmup_epochs) / span)))
+        if s.name == "step":
+            return s.gamma ** ((epoch - s.warmup_epochs) // s.step_epochs)
         return 1.0
 
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
@@ -175,7 +179,9 @@ def _forward(model: torch.nn.Module, batch: dict, loss_cfg: LossConfig, channels
     try:
         return model(model_input(batch, channels_last), decoder=loss_cfg.needs_decoder)
     except torch.linalg.LinAlgError as e:
-        raise NonFiniteLossError(f"the network's outputs are not finite (diverged weights? lower train.lr): {e}") from e
+        raise NonFiniteLossError(
+            f"the network's outputs are not finite (diverged weights? lower train.optimizer.lr): {e}"
+        ) from e
 
 
 def training_step(
@@ -209,15 +215,14 @@ def train_one_epoch(model, loader, optimizer, loss_cfg, accelerator, cfg: JobCon
     wait_s, start = 0.0, time.perf_counter()
     aug = cfg.data.augment  # normalisation and photometric augmentation run on the batch, on the training device
     photo = photometric_generator(cfg.train.seed, epoch, accelerator.process_index, accelerator.device)
+    clip, channels_last = cfg.train.optimizer.clip_grad_norm, cfg.train.precision.channels_last
     it = iter(loader)
     for _ in range(steps):
         t0 = time.perf_counter()
         batch = next(it)
         wait_s += time.perf_counter() - t0
         batch = {**batch, "image": prepare_images(batch["image"], aug, photo)}
-        total, terms = training_step(
-            model, batch, optimizer, loss_cfg, accelerator, cfg.train.clip_grad_norm, cfg.train.channels_last
-        )
+        total, terms = training_step(model, batch, optimizer, loss_cfg, accelerator, clip, channels_last)
         b = batch["image"].shape[0]
         sums["loss"] += total * b
         for k, v in terms.items():
@@ -282,33 +287,33 @@ def checkpoint_payload(
         "epoch": epoch,
         "rng": rng_state(),
         "config": cfg.to_dict(),
-        "metric": {"name": cfg.train.monitor, "value": stopper.best, "best_epoch": stopper.best_epoch},
+        "metric": {"name": cfg.train.early_stopping.monitor, "value": stopper.best, "best_epoch": stopper.best_epoch},
         "early_stopping": stopper.state_dict(),
         "history": history,
         "mlflow_run_id": run_id,
     }
 
 
-#: What marks a folder as holding a training run: train.resume=none refuses to start another there.
+#: What marks a folder as holding a training run: train.output.resume=none refuses to start another there.
 PREVIOUS_RUN_MARKERS = ("config.yaml", "checkpoints")
-#: What a run writes into train.output_dir (``--overwrite`` removes these, and only these, before a new run).
+#: What a run writes into train.output.dir (``--overwrite`` removes these, and only these, before a new run).
 RUN_OUTPUTS = ("checkpoints", "eval", "config.yaml", "history.json", "summary.json", "training_curves.png")
 
 
 def refuse_previous_run(cfg: JobConfig, overwrite: bool = False) -> list[Path]:
-    """The previous run's outputs in ``train.output_dir`` that a new run (``train.resume=none``) replaces; a
+    """The previous run's outputs in ``train.output.dir`` that a new run (``train.output.resume=none``) replaces; a
     FileExistsError naming the folder when it holds a previous run (its ``config.yaml`` or ``checkpoints/``) and
-    ``overwrite`` is not set. ``train.resume=auto`` (a sweep trial, a restarted job) and a resume path write into it
-    as before; other files there (a detector, an export) are left alone."""
-    out = Path(cfg.train.output_dir)
-    if cfg.train.resume != "none" or not out.is_dir():
+    ``overwrite`` is not set. ``train.output.resume=auto`` (a sweep trial, a restarted job) and a resume path write
+    into it as before; other files there (a detector, an export) are left alone."""
+    out = Path(cfg.train.output.dir)
+    if cfg.train.output.resume != "none" or not out.is_dir():
         return []
     found = [name for name in PREVIOUS_RUN_MARKERS if (out / name).exists()]
     if found and not overwrite:
         shown = ", ".join(f"{n}/" if (out / n).is_dir() else n for n in found)
         raise FileExistsError(
-            f"{out}: holds a previous training run ({shown}); train.resume=auto continues it, another "
-            "train.output_dir starts a new one, --overwrite replaces it"
+            f"{out}: holds a previous training run ({shown}); train.output.resume=auto continues it, another "
+            "train.output.dir starts a new one, --overwrite replaces it"
         )
     return [out / name for name in RUN_OUTPUTS if (out / name).exists()] if found else []
 
@@ -338,14 +343,14 @@ def check_eval_splits(cfg: JobConfig) -> None:
 
 
 def resume_path(cfg: JobConfig) -> Path | None:
-    r = cfg.train.resume
+    r = cfg.train.output.resume
     if r == "none":
         return None
-    path = Path(cfg.train.output_dir) / "checkpoints" / "last.pt" if r == "auto" else Path(r)
+    path = Path(cfg.train.output.dir) / "checkpoints" / "last.pt" if r == "auto" else Path(r)
     if r == "auto" and not path.is_file():
         return None  # nothing to resume yet: start fresh
     if not path.is_file():
-        raise FileNotFoundError(f"train.resume={r}: checkpoint {path} does not exist")
+        raise FileNotFoundError(f"train.output.resume={r}: checkpoint {path} does not exist")
     return path
 
 
@@ -395,7 +400,7 @@ def train(cfg: JobConfig, on_epoch_end: EpochCallback | None = None, overwrite: 
     """Train, checkpoint and early-stop as ``cfg`` says, then evaluate on the test splits (main process).
 
     ``on_epoch_end`` is called on every rank after each epoch (a sweep reports to Ray Tune from it). A new run
-    (``train.resume=none``) into a ``train.output_dir`` holding a previous one fails unless ``overwrite``
+    (``train.output.resume=none``) into a ``train.output.dir`` holding a previous one fails unless ``overwrite``
     (`refuse_previous_run`)."""
     run = _setup(cfg, overwrite)
     try:
@@ -420,12 +425,16 @@ def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> No
         set_seed(cfg.train.seed + epoch)  # the epoch's shuffling and augmentation do not depend on a resume
         run.sampler.set_epoch(epoch)
         logs = train_one_epoch(run.model, run.train_loader, run.optimizer, loss_cfg, accelerator, cfg, epoch)
-        logs.update(validate(run.model, run.val_loader, loss_cfg, accelerator, run.split, cfg.train.channels_last))
+        channels_last = cfg.train.precision.channels_last
+        logs.update(validate(run.model, run.val_loader, loss_cfg, accelerator, run.split, channels_last))
         logs["lr"] = run.optimizer.param_groups[0]["lr"]
         run.scheduler.step()
-        if cfg.train.monitor not in logs:
-            raise KeyError(f"train.monitor={cfg.train.monitor!r} is not a logged value; choose one of {sorted(logs)}")
-        improved = run.stopper.step(logs[cfg.train.monitor], epoch)
+        monitor = cfg.train.early_stopping.monitor
+        if monitor not in logs:
+            raise KeyError(
+                f"train.early_stopping.monitor={monitor!r} is not a logged value; choose one of {sorted(logs)}"
+            )
+        improved = run.stopper.step(logs[monitor], epoch)
         run.history.append({**logs, "epoch": epoch})
         _save_epoch(run, cfg, epoch, logs, improved)
         if accelerator.is_main_process and pose_images_due(cfg.tracking.pose_images_every, epoch, cfg.train.epochs):
@@ -469,13 +478,15 @@ def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
     model = build_model(cfg, train_ds)
     if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
-    if cfg.train.channels_last:
+    if cfg.train.precision.channels_last:
         model = model.to(memory_format=torch.channels_last)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
+    opt = cfg.train.optimizer
+    optimizer = torch.optim.Adam(model.parameters(), lr=opt.lr, weight_decay=opt.weight_decay)
     scheduler = build_scheduler(optimizer, cfg)  # stepped per epoch, so not prepared
     model, optimizer, train_loader, val_loader = accelerator.prepare(model, optimizer, train_loader, val_loader)
-    stopper = EarlyStopping(cfg.train.patience, cfg.train.monitor_mode, cfg.train.min_delta)
-    out_dir = Path(cfg.train.output_dir)
+    es = cfg.train.early_stopping
+    stopper = EarlyStopping(es.patience, es.mode, es.min_delta)
+    out_dir = Path(cfg.train.output.dir)
     run = _Run(
         accelerator, model, optimizer, scheduler, sampler, train_loader, val_loader, split, stopper,
         Tracker(False), out_dir, out_dir / "checkpoints",
@@ -503,8 +514,8 @@ def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
 
 
 def _resume(cfg: JobConfig, run: _Run, resume: Path | None, ckpt: dict[str, Any] | None) -> str | None:
-    """Load ``train.resume``'s checkpoint (``ckpt``, read from ``resume``) into ``run`` (model, optimiser, schedule,
-    early stopping, history, RNG); returns the MLflow run id it was logging to (None when starting fresh)."""
+    """Load ``train.output.resume``'s checkpoint (``ckpt``, read from ``resume``) into ``run`` (model, optimiser,
+    schedule, early stopping, history, RNG); returns the MLflow run id it was logging to (None when starting fresh)."""
     if resume is None or ckpt is None:
         return None
     if ckpt["optimizer"] is None:  # DeepSpeed: sharded model/optimizer state saved by accelerate
@@ -586,7 +597,7 @@ def _result(cfg: JobConfig, run: _Run) -> TrainResult:
         best_epoch=run.stopper.best_epoch,
         best_metric=run.stopper.best,
         stopped_epoch=run.stopper.stopped_epoch,
-        monitor=cfg.train.monitor,
+        monitor=cfg.train.early_stopping.monitor,
         samples_per_s=float(np.mean([e["perf/samples_per_s"] for e in h])) if h else 0.0,
         data_wait_fraction=float(np.mean([e["perf/data_wait_fraction"] for e in h])) if h else 0.0,
         run_id=run.tracker.run_id,
@@ -595,45 +606,15 @@ def _result(cfg: JobConfig, run: _Run) -> TrainResult:
 
 
 def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path, ckpt_dir: Path, device) -> None:
-    """Main process: curves, the final evaluation on the test splits, summary, artifacts."""
-    from pico_dist.reports.plots import training_curves_plot
-    from pico_dist.train.evaluate import evaluate_checkpoint
-
+    """Main process: curves, the final evaluation on the test splits, summary, artifacts; the run ends FAILED when
+    one of them fails."""
     status = "FINISHED"
     try:
-        if result.history:
-            series = {
-                k: [h[k] for h in result.history]
-                for k in ("train/loss", "val/loss", "val/trans_error_mm", "val/rot_error_deg", "val/add_10")
-                if k in result.history[0]
-            }
-            tracker.log_artifact(training_curves_plot(series, out_dir / "training_curves.png"), "plots")
+        _log_training_curves(result, tracker, out_dir)
         tracker.set_tags({"best_epoch": result.best_epoch, "stopped_epoch": result.stopped_epoch})
         best = ckpt_dir / f"{cfg.eval.checkpoint}.pt"
         if cfg.eval.at_end and best.is_file():
-            report = evaluate_checkpoint(
-                best,
-                cfg.data.root,
-                cfg.data.tool,
-                cfg.eval.splits,
-                out_dir / "eval",
-                device=device,
-                box_source=cfg.eval.box_source,
-                detector=cfg.eval.detector,
-                cache_dir=cfg.data.cache_dir,
-            )
-            result.evaluation, result.evaluation_mask = report.summary(), report.summary_mask()
-            result.box_source = report.box_source
-            if report.markdown:
-                print(report.markdown)
-            tracker.set_tags({"eval.box_source": report.box_source})
-            tracker.log_metrics(report.flat_metrics(), step=result.epochs_run)
-            for s in report.splits:  # each evaluated split as an evaluation input
-                test = SurgRIPESplit(cfg.data.root, cfg.data.tool, s.split)
-                name = f"{cfg.data.tool}/{s.split}"
-                tracker.log_dataset(name, split_digest(test), cfg.data.root, "evaluation", {"frames": len(test)})
-            for path in report.files():
-                tracker.log_artifact(path, "results")
+            _final_evaluation(cfg, result, tracker, best, out_dir / "eval", device)
         if best.is_file():  # the checkpoint's location always; the file itself when asked (sweeps keep it local)
             tracker.set_tags({"best_checkpoint": str(best.resolve())})
             if cfg.tracking.log_checkpoint:
@@ -642,12 +623,62 @@ def _finish(cfg: JobConfig, result: TrainResult, tracker: Tracker, out_dir: Path
         status = "FAILED"
         raise
     finally:
-        (out_dir / "summary.json").write_text(
-            json.dumps({k: v for k, v in asdict(result).items() if k != "history"}, indent=2, default=str)
-        )
-        tracker.log_artifact(out_dir / "summary.json")
-        tracker.log_artifact(out_dir / "history.json")
-        links = tracker.browse_lines()
-        tracker.end(status)
-        for line in links:
-            print(line)
+        _end_run(result, tracker, out_dir, status)
+
+
+def _log_training_curves(result: TrainResult, tracker: Tracker, out_dir: Path) -> None:
+    """The losses and validation metrics over the epochs, as ``training_curves.png`` (logged under ``plots``)."""
+    from pico_dist.reports.plots import training_curves_plot
+
+    if result.history:
+        series = {
+            k: [h[k] for h in result.history]
+            for k in ("train/loss", "val/loss", "val/trans_error_mm", "val/rot_error_deg", "val/add_10")
+            if k in result.history[0]
+        }
+        tracker.log_artifact(training_curves_plot(series, out_dir / "training_curves.png"), "plots")
+
+
+def _final_evaluation(
+    cfg: JobConfig, result: TrainResult, tracker: Tracker, checkpoint: Path, eval_dir: Path, device
+) -> None:
+    """`evaluate_checkpoint` of ``checkpoint`` on ``eval.splits`` into ``result``, its metrics and files logged,
+    each evaluated split as an evaluation input of the run."""
+    from pico_dist.train.evaluate import evaluate_checkpoint
+
+    report = evaluate_checkpoint(
+        checkpoint,
+        cfg.data.root,
+        cfg.data.tool,
+        cfg.eval.splits,
+        eval_dir,
+        device=device,
+        box_source=cfg.eval.box_source,
+        detector=cfg.eval.detector,
+        cache_dir=cfg.data.cache_dir,
+    )
+    result.evaluation, result.evaluation_mask = report.summary(), report.summary_mask()
+    result.box_source = report.box_source
+    if report.markdown:
+        print(report.markdown)
+    tracker.set_tags({"eval.box_source": report.box_source})
+    tracker.log_metrics(report.flat_metrics(), step=result.epochs_run)
+    for s in report.splits:  # each evaluated split as an evaluation input
+        test = SurgRIPESplit(cfg.data.root, cfg.data.tool, s.split)
+        name = f"{cfg.data.tool}/{s.split}"
+        tracker.log_dataset(name, split_digest(test), cfg.data.root, "evaluation", {"frames": len(test)})
+    for path in report.files():
+        tracker.log_artifact(path, "results")
+
+
+def _end_run(result: TrainResult, tracker: Tracker, out_dir: Path, status: str) -> None:
+    """``summary.json`` written and logged with ``history.json``, the run ended with ``status``, then its links."""
+    (out_dir / "summary.json").write_text(
+        json.dumps({k: v for k, v in asdict(result).items() if k != "history"}, indent=2, default=str)
+    )
+    tracker.log_artifact(out_dir / "summary.json")
+    tracker.log_artifact(out_dir / "history.json")
+    links = tracker.browse_lines()
+    tracker.end(status)
+    for line in links:
+        print(line)

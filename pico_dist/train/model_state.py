@@ -1,6 +1,7 @@
-"""Whether a checkpoint's weights fit the model its config asks for, said in one line: "trained with resnet18, its
-config asks resnet34" (the encoder read from the state dict's keys), else the first missing, unexpected and misshapen
-keys with their counts, not torch's pages of keys. Used where a checkpoint is loaded: resume, evaluate, export."""
+"""A checkpoint's model: whether its weights fit the model its config asks for, said in one line ("trained with
+resnet18, its config asks resnet34", the encoder read from the state dict's keys, else the first missing, unexpected
+and misshapen keys with their counts, not torch's pages of keys), and the trained model itself (`load_trained_model`).
+Used where a checkpoint is loaded: resume, evaluate, export (which imports this module, not the evaluation)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from typing import Any
 
 import torch
 
-from pico_dist.train.checkpoint import CheckpointError
+from pico_dist.models import PICO
+from pico_dist.train.checkpoint import CheckpointError, load_checkpoint
+from pico_dist.train.config import JobConfig, config_from_dict
 
 #: ResNet depth by (bottleneck blocks?, blocks per stage): torchvision's layouts.
 RESNET_LAYOUTS: dict[tuple[bool, tuple[int, ...]], str] = {
@@ -91,3 +94,14 @@ def load_model_state(
     """`check_model_state`, then ``model.load_state_dict(state)``."""
     check_model_state(path, state, model, encoder, rotation, asks)
     model.load_state_dict(state)
+
+
+def load_trained_model(checkpoint: str | Path) -> tuple[PICO, JobConfig, dict[str, Any]]:
+    """Model (eval mode, CPU) and the config it was trained with, from a pico_dist checkpoint."""
+    ckpt = load_checkpoint(checkpoint)
+    cfg = config_from_dict(ckpt["config"])
+    m = cfg.model
+    check_model_state(checkpoint, ckpt["model"], None, m.encoder, m.rotation, "its config")  # before building it
+    model = PICO(m.encoder, None, m.rotation)
+    load_model_state(checkpoint, ckpt["model"], model, m.encoder, m.rotation, "its config")
+    return model.eval(), cfg, ckpt

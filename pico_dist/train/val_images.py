@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, default_collate
 
-from pico_dist.data.dataset import IMAGENET_MEAN, IMAGENET_STD
+from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.reports.pose_grid import pose_grid
 

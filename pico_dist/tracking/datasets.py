@@ -1,0 +1,53 @@
+"""A run's dataset inputs (the MLflow UI's Dataset column): the record a data split becomes (`dataset_input`), and
+the duplicate-key answer a store gives when two runs insert the same dataset at once (`retry_on_duplicate_key`)."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+#: The fields of an `mlflow.entities.Dataset`, as the outbox sends them.
+DATASET_FIELDS = ("name", "digest", "source_type", "source", "schema", "profile")
+
+# How the SQL stores behind a tracking server word a duplicate key: sqlite, PostgreSQL, MySQL.
+DUPLICATE_KEY_MARKERS = ("UNIQUE constraint failed", "duplicate key value", "Duplicate entry")
+
+
+def dataset_input(
+    name: str, digest: str, source: str | Path, context: str, tags: Mapping[str, Any] | None = None
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """(the `DATASET_FIELDS` of the dataset, its input tags) that ``mlflow.log_input`` would send for ``name``
+    (``LND/TRAIN``), ``digest`` (e.g. `pico_dist.data.digest.split_digest`), ``source`` (a local path), ``context``
+    (``training`` / ``evaluation``, the tag ``mlflow.data.context``) and extra input ``tags``."""
+    from mlflow.data.dataset_source_registry import resolve_dataset_source
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
+
+    with warnings.catch_warnings():  # a local path matches two equivalent registered sources
+        warnings.simplefilter("ignore", UserWarning)
+        src = resolve_dataset_source(str(Path(source).resolve()))
+    entity = MetaDataset(src, name=name, digest=digest)._to_mlflow_entity()  # what mlflow.log_input sends
+    input_tags = {**{k: str(v) for k, v in (tags or {}).items()}, MLFLOW_DATASET_CONTEXT: context}
+    return {f: getattr(entity, f) for f in DATASET_FIELDS}, input_tags
+
+
+def retry_on_duplicate_key(call: Callable[[], Any], attempts: int = 5, wait_s: float = 0.2) -> Any:
+    """``call()``, called again when the tracking server answers that a row it was inserting exists.
+
+    MLflow's store looks a dataset up, then inserts it when absent; two sweep trials logging the same split
+    (``LND/TRAIN``, same digest) at the same moment both miss it, and the later insert fails with a duplicate key
+    (seen in a smoke sweep: the trial died at start-up). Called again, the store finds the committed row and only
+    links it to the run. Other errors, and the last attempt's, propagate."""
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(attempts):
+        try:
+            return call()
+        except MlflowException as e:
+            if attempt == attempts - 1 or not any(m in str(e) for m in DUPLICATE_KEY_MARKERS):
+                raise
+            time.sleep(wait_s * (attempt + 1))
+    raise AssertionError("unreachable")
