@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 DEMO    ?= data/demo
 
-.PHONY: setup demo test test-fast lint docs bench ablation loss-weights clean
+.PHONY: setup demo test test-fast lint typecheck docs bench ablation loss-weights clean
 
 setup: $(STAMP)
 
@@ -57,7 +57,7 @@ MKDOCS := NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/mkdocs
 docs: $(STAMP)
 	$(MKDOCS) build --strict
 
-test: lint
+test: lint typecheck
 	$(MKDOCS) build --strict --site-dir $(or $(TMPDIR),/tmp)/pico-site
 	$(BIN)/pytest
 
@@ -68,6 +68,10 @@ test-fast: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# mypy over pico_dist/ ([tool.mypy] in pyproject.toml); its cache in .mypy_cache/ makes a rerun take seconds.
+typecheck: $(STAMP)
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/data_pipeline.py
@@ -85,4 +89,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/ablation_budget.py
 
 clean:
-	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache site
+	rm -rf $(VENV) data/demo runs/demo benchmarks/results .pytest_cache .mypy_cache site

@@ -42,11 +42,9 @@ def field_types(cls: type) -> dict[str, Any]:
 
 
 def _dataclass_in(tp: Any) -> type | None:
-    if dataclasses.is_dataclass(tp):
-        return tp
-    for arg in get_args(tp):
-        if dataclasses.is_dataclass(arg):
-            return arg
+    for candidate in (tp, *get_args(tp)):
+        if isinstance(candidate, type) and dataclasses.is_dataclass(candidate):
+            return candidate
     return None
 
 
@@ -68,7 +66,8 @@ def not_one_of(value: Any, allowed: tuple[Any, ...]) -> str:
 
 def check_choices(obj: Any) -> None:
     """Raise `FieldValueError` when a ``Literal``-typed field of dataclass ``obj`` holds a value outside it."""
-    for name, tp in field_types(type(obj)).items():
+    cls: type = type(obj)  # as `type`: mypy takes type[Any] for unhashable (it reads __hash__ unbound)
+    for name, tp in field_types(cls).items():
         allowed = literal_values(tp)
         value = getattr(obj, name)
         if allowed is not None and value not in allowed and not (value is None and type(None) in get_args(tp)):

@@ -83,10 +83,13 @@ def roll_about_optical_axis(
     Warps whole frames; the Dataset warps only the crop (`roll_homography` composed with the crop's map)."""
     Rz, H = roll_homography(K, angle_rad)
     size = (rgb.shape[1], rgb.shape[0])
-    warp = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    rgb2 = cv2.warpPerspective(rgb, H, size, flags=cv2.INTER_LINEAR, **warp)
-    mask2 = cv2.warpPerspective(mask.astype(np.uint8), H, size, flags=cv2.INTER_NEAREST, **warp) > 0
-    depth2 = None if depth_mm is None else cv2.warpPerspective(depth_mm, H, size, flags=cv2.INTER_NEAREST, **warp)
+
+    def warp(a: np.ndarray, flags: int) -> np.ndarray:
+        return cv2.warpPerspective(a, H, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+    rgb2 = warp(rgb, cv2.INTER_LINEAR)
+    mask2 = warp(mask.astype(np.uint8), cv2.INTER_NEAREST) > 0
+    depth2 = None if depth_mm is None else warp(depth_mm, cv2.INTER_NEAREST)
     return rgb2, mask2, depth2, Rz @ pose
 
 

@@ -260,13 +260,14 @@ class PICODataset(Dataset):
         i = self.indices[item]
         region = self._region(i)
         aug = self.augment
-        rng = self._rng() if aug.any else None
+        rng = self._rng() if aug.any else None  # None: no augmentation, torch's RNG left as it is
         roll, tight, pose = self._roll(region, rng)
         box = self._box(i, region, tight)
-        if aug.box_shift > 0 or aug.box_scale > 0:
+        if rng is not None and (aug.box_shift > 0 or aug.box_scale > 0):
             box = jitter_box(box, rng, aug.box_shift, aug.box_scale)
         rgb_c, mask_c, depth_c = self._crops(i, region, box, roll)
-        rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)  # as it is unless drawn
+        if rng is not None:
+            rgb_c, mask_c, depth_c = occlude(rgb_c, mask_c, depth_c, rng, aug)  # as it is unless drawn
         return {
             "image": normalise_image(rgb_c) if self.normalise else uint8_image(rgb_c),
             "mask": torch.from_numpy(mask_c.astype(np.float32))[None],
@@ -285,6 +286,7 @@ class PICODataset(Dataset):
         when ``augment.roll_deg`` asks, as it is when not or when the roll pushed the tool out of view."""
         roll_deg = self.augment.roll_deg
         if roll_deg > 0:
+            assert rng is not None  # a roll is an augmentation: `__getitem__` drew a generator
             Rz, H = roll_homography(self.split.K, np.deg2rad(rng.uniform(-roll_deg, roll_deg)))
             rolled = rolled_mask_box(region, H)
             if rolled is not None:  # keep the frame as is if the roll pushed the tool out of view
@@ -363,13 +365,12 @@ def warp_crops(
     """Crops through the frame -> crop map M (3,3) (a roll composed with the crop) of rgb (H,W,3) uint8, mask (H,W)
     bool or uint8 0/1, depth (H,W) float32 mm: rgb bilinear (S,S,3) uint8, mask nearest (S,S) bool, depth nearest
     (S,S) float32 mm; zero outside the frame. M is affine (last row 0 0 1, as a roll's K Rz K⁻¹ is) or projective."""
-    kw = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     affine = np.allclose(M[2], [0.0, 0.0, 1.0], rtol=0.0, atol=1e-12)
 
     def warp(a: np.ndarray, flags: int) -> np.ndarray:
         if affine:
-            return cv2.warpAffine(a, M[:2], out_size, flags=flags, **kw)
-        return cv2.warpPerspective(a, M, out_size, flags=flags, **kw)
+            return cv2.warpAffine(a, M[:2], out_size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.warpPerspective(a, M, out_size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
     rgb_c = warp(rgb, cv2.INTER_LINEAR)
     mask_c = warp(mask if mask.dtype == np.uint8 else mask.astype(np.uint8), cv2.INTER_NEAREST) > 0

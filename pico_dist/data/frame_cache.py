@@ -36,10 +36,14 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pico_dist.data.crop import mask_bbox
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 CACHE_VERSION = 1
 
@@ -176,15 +180,13 @@ class FrameCanvas:
     each use). One per process."""
 
     def __init__(self) -> None:
-        self._rgb = self._mask = self._depth = None
+        self._bufs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # rgb, mask, depth
 
     def _buffers(self, frame_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         W, H = frame_size
-        if self._mask is None or self._mask.shape != (H, W):
-            self._rgb = np.zeros((H, W, 3), np.uint8)
-            self._mask = np.zeros((H, W), np.uint8)
-            self._depth = np.zeros((H, W), np.float32)
-        return self._rgb, self._mask, self._depth
+        if self._bufs is None or self._bufs[1].shape != (H, W):
+            self._bufs = (np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), np.zeros((H, W), np.float32))
+        return self._bufs
 
     @contextlib.contextmanager
     def paste(self, region: FrameRegion) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -238,7 +240,7 @@ def frame_key(
     return h.hexdigest()
 
 
-def depth_key(points_digest: str, params: object) -> str:
+def depth_key(points_digest: str, params: DataclassInstance) -> str:
     """The depth part of `frame_key`: model points (their digest) and the pseudo-depth parameters (a dataclass)."""
     return f"{points_digest}|{sorted(asdict(params).items())}"
 
@@ -256,6 +258,8 @@ def _view(mapped: mmap.mmap | None, meta: dict, name: str, dtype: type) -> np.nd
     shape = tuple(meta[f"{name}_shape"])
     if not all(shape):
         return np.zeros(shape, dtype)
+    if mapped is None:
+        raise ValueError(f"{name}: the cached region's file is empty, its meta.json records shape {shape}")
     return np.frombuffer(mapped, dtype=dtype, count=math.prod(shape), offset=meta[f"{name}_offset"]).reshape(shape)
 
 

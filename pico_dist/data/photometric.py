@@ -137,10 +137,15 @@ def prepare_images(
     normalised, with the photometric augmentation when ``cfg.photometric``. The normalisation is ``(v / 255 - mean)
     / std`` in float32, the Dataset's own (`normalise_image`), bit for bit. Float input is taken as normalised
     already (only augmented)."""
+    augment: tuple[AugmentConfig, torch.Generator] | None = None
+    if cfg is not None and cfg.photometric:
+        if g is None:
+            raise ValueError("prepare_images: the photometric augmentation needs a generator g (photometric_generator)")
+        augment = (cfg, g)
     if images.is_floating_point():
-        return photometric_batch(images, cfg, g) if cfg is not None and cfg.photometric else images
+        return photometric_batch(images, *augment) if augment is not None else images
     mean, std = _imagenet(images.device)
     x = images.float() / 255.0
-    if cfg is not None and cfg.photometric:
-        x = photometric(x, cfg, g)
+    if augment is not None:
+        x = photometric(x, *augment)
     return (x - mean) / std

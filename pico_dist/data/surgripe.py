@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -75,6 +76,15 @@ class FrameFiles:
     depth: Path | None
 
 
+@dataclass(frozen=True)
+class PairedFrame(FrameFiles):
+    """A frame of a loaded split (`SurgRIPESplit.frames`): its image, mask and pose files all present."""
+
+    image: Path
+    mask: Path
+    pose: Path
+
+
 def _stems(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
     if not folder.is_dir():
         return {}
@@ -122,9 +132,11 @@ class _OpenCVYAMLLoader(yaml.SafeLoader):
     """PyYAML's safe loader that reads an ``!!opencv-matrix`` node as the mapping it is (rows, cols, dt, data)."""
 
 
-_OpenCVYAMLLoader.add_constructor(
-    "tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node, deep=True)
-)
+def _opencv_matrix(loader: _OpenCVYAMLLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    return loader.construct_mapping(node, deep=True)  # another kind of node: PyYAML's ConstructorError
+
+
+_OpenCVYAMLLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 
 
 #: Scalars that YAML reads as null but cv2.FileStorage as strings.
@@ -213,10 +225,11 @@ def _opencv_error_summary(e: BaseException, path: Path) -> str:
     """One line from OpenCV's parser error (it is raised as SystemError wrapping cv2.error; the parse location,
     ``<path>(<line>): <problem>``, is in the error's ``func``)."""
     cause = e if isinstance(e, cv2.error) else e.__cause__
-    if isinstance(cause, cv2.error) and getattr(cause, "func", ""):
-        where, _, problem = str(cause.func).partition("): ")
+    func = getattr(cause, "func", None) if isinstance(cause, cv2.error) else None
+    if func:
+        where, _, problem = str(func).partition("): ")
         line = where.removeprefix(f"{path}(")
-        return f"{problem} at line {line}" if problem and line.isdigit() else str(cause.func)
+        return f"{problem} at line {line}" if problem and line.isdigit() else str(func)
     return _first_line(cause or e)
 
 
@@ -385,12 +398,14 @@ class SurgRIPESplit:
         self.camera = read_camera(self.dir / "config.yaml")
         self.K, self.dist_coeff, self.model_file = self.camera.K, self.camera.dist_coeff, self.camera.model_file
         self.load_depth = load_depth
-        self.frames = list_frames(self.dir)
-        suffixes = frame_suffixes(self.frames)
-        for f in self.frames:
-            missing = missing_files(self.dir, f, suffixes)
-            if missing:
+        listed = list_frames(self.dir)
+        suffixes = frame_suffixes(listed)
+        self.frames: list[PairedFrame] = []
+        for f in listed:
+            if f.image is None or f.mask is None or f.pose is None:
+                missing = missing_files(self.dir, f, suffixes)
                 raise DataError("; ".join(f"{path}: {kind} file is missing" for kind, path in missing))
+            self.frames.append(PairedFrame(f.name, f.image, f.mask, f.pose, f.depth))
         if not self.frames:
             raise DataError(f"{self.dir}: no frames found under image/")
 

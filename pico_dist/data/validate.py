@@ -118,10 +118,11 @@ def _check_frame(
     size = _check_image(files.image, expected, problems) if files.image is not None else None
     if files.mask is not None:
         _check_mask(files.mask, size, problems)
-    if files.pose is not None:
-        _check_data_file(lambda: read_pose(files.pose), problems)
-    if files.depth is not None:
-        _check_data_file(lambda: read_depth(files.depth, size), problems)
+    pose, depth = files.pose, files.depth
+    if pose is not None:
+        _check_data_file(lambda: read_pose(pose), problems)
+    if depth is not None:
+        _check_data_file(lambda: read_depth(depth, size), problems)
     return size
 
 

@@ -78,9 +78,9 @@ def augment_frame(
     outside), then brightness/contrast on the image."""
     H, W = mask.shape
     A = random_affine(rng, (W, H), scale, shift)
-    border = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # no mirrored tool without its mask
-    img = cv2.warpAffine(image, A, (W, H), flags=cv2.INTER_LINEAR, **border)
-    m = cv2.warpAffine(mask, A, (W, H), flags=cv2.INTER_LINEAR, **border)
+    border = cv2.BORDER_CONSTANT  # zero outside: no mirrored tool without its mask
+    img = cv2.warpAffine(image, A, (W, H), flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0)
+    m = cv2.warpAffine(mask, A, (W, H), flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0)
     gain, bias = rng.uniform(0.7, 1.3), rng.uniform(-25, 25)
     img = np.clip(img.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
     return img, m

@@ -60,6 +60,9 @@ class DetectorGraph(nn.Module):
     joint probabilities (B,1,H_in/4,W_in/4) in [0,1]. The ImageNet normalisation of `normalise_batch` runs in the
     graph, where onnxruntime does it faster than numpy."""
 
+    scale: Tensor  # buffers (register_buffer)
+    shift: Tensor
+
     def __init__(self, net: JointSegNet):
         super().__init__()
         self.net = net

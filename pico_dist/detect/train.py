@@ -107,7 +107,8 @@ def frame_ious(detector: Detector, frames: FrameSet, batch_size: int = 16) -> tu
         probs = detector.probabilities(images)
         for k, prob in enumerate(probs):
             i = start + k
-            cands = detector.from_prob(prob, tuple(int(v) for v in frames.frame_sizes[i]))
+            W, H = frames.frame_sizes[i]
+            cands = detector.from_prob(prob, (int(W), int(H)))
             best = best_candidate(cands)
             ious.append(0.0 if best is None else float(box_iou(best.box, frames.boxes[i])))
             counts.append(len(cands))
@@ -159,7 +160,7 @@ def train_detector(
     net = fit(load_frames(train_split, size, train_idx, progress), config, progress)
     train_s = time.perf_counter() - start
     detector = Detector(net, config)
-    sets = {"TRAIN (val)": (train_split, val_idx)} if val_idx else {}
+    sets: dict[str, tuple[SurgRIPESplit, list[int] | None]] = {"TRAIN (val)": (train_split, val_idx)} if val_idx else {}
     for name, split in test_splits.items():
         sets[name] = (split, None)
     iou = {k: iou_summary(*frame_ious(detector, load_frames(s, size, idx, progress))) for k, (s, idx) in sets.items()}

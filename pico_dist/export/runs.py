@@ -124,8 +124,8 @@ def log_export(
     versions: dict[str, Any] = {}
     experiment = client.get_experiment(client.get_run(run_id).info.experiment_id).name
     with explain_denied_writes(tracking_uri, experiment), mlflow.start_run(run_id=run_id):
-        for path in extra:  # the pose graphs go in once, as models
-            mlflow.log_artifact(path, artifact_path="export")
+        for extra_file in extra:  # the pose graphs go in once, as models
+            mlflow.log_artifact(extra_file, artifact_path="export")
         mlflow.log_metrics(metrics)
         for name, path in files.items():
             registered = model_name if name == "pose" else f"{model_name}-{name.removeprefix('pose_')}"

@@ -133,6 +133,13 @@ def _query_points(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
+def _knn(tree: cKDTree, x: np.ndarray, k: int, workers: int | None = -1) -> tuple[np.ndarray, np.ndarray]:
+    """``tree.query`` of the points x (M,3): (distances, indices), (M,) for k=1 else (M,k); as arrays, which scipy's
+    return type does not say (it covers a single point's scalars too). ``workers=None``: scipy's default, 1."""
+    d, j = tree.query(x, k=k, workers=workers)
+    return np.asarray(d), np.asarray(j)
+
+
 def _check_points(points: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4 or not np.isfinite(points).all():
@@ -169,7 +176,7 @@ def nn_residual_mm(
     tree = tree or cKDTree(points - c)
     q = _query_points(points, n_query) - c
     moved = np.einsum("kab,nb->kna", rotations, q).reshape(-1, 3)
-    dist, _ = tree.query(moved, k=1, workers=-1)
+    dist, _ = _knn(tree, moved, k=1)
     return dist.reshape(len(rotations), len(q)).mean(axis=1)
 
 
@@ -178,7 +185,7 @@ def sampling_floor_mm(points: np.ndarray, n_query: int = 2048) -> float:
     same surface have, i.e. what an exact symmetry gives at best under `nn_residual_mm`."""
     points = _check_points(points)
     q = _query_points(points, n_query)
-    dist, _ = cKDTree(points).query(q, k=2, workers=-1)
+    dist, _ = _knn(cKDTree(points), q, k=2)
     return float(dist[:, 1].mean())
 
 
@@ -289,7 +296,7 @@ def _intrinsic_dim(tree: cKDTree, X: np.ndarray) -> int:
     """1, 2 or 3: the median over a subset of the number of principal variances of a point's 12 nearest neighbours
     above 5 % of the largest (2 on a surface, 3 in a volume; grid-like vertices give it as well as random
     samples, unlike neighbour-distance ratios)."""
-    _, j = tree.query(_query_points(X, 2048, seed=3), k=12, workers=-1)
+    _, j = _knn(tree, _query_points(X, 2048, seed=3), k=12)
     nb = X[j] - X[j].mean(axis=1, keepdims=True)
     var = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
     return int(np.clip(np.median((var > 0.05 * var[:, 2:]).sum(axis=1)), 1, 3))
@@ -303,7 +310,7 @@ def _prepare(points: np.ndarray) -> _Sampled:
     if len(X) < 2 * SPACING_K:
         raise ValueError(f"model points: {len(X)} distinct points, need at least {2 * SPACING_K}")
     tree = cKDTree(X)
-    d, j = tree.query(X, k=max(SPACING_K, LANDING_K) + 1, workers=-1)
+    d, j = _knn(tree, X, k=max(SPACING_K, LANDING_K) + 1)
     spacing = d[:, 1 : SPACING_K + 1].mean(axis=1)
     floor = float(np.quantile(d[:, 1] / spacing[j[:, 1 : LANDING_K + 1]].max(axis=1), QUANTILE))
     w = spacing ** _intrinsic_dim(tree, X)
@@ -331,7 +338,7 @@ def _landing(S: _Sampled, Y: np.ndarray) -> np.ndarray:
     """(M,) distance of each point of Y (M,3) mm to the set over the spacing where it lands: the largest spacing
     among its LANDING_K nearest points (so that a point landing in a gap of a sparse part next to a dense one is
     measured against the sparse part's spacing)."""
-    d, j = S.tree.query(Y, k=LANDING_K, workers=-1)
+    d, j = _knn(S.tree, Y, k=LANDING_K)
     return d[:, 0] / S.spacing[j].max(axis=1)
 
 
@@ -382,7 +389,7 @@ def _pairs(S: _Sampled, R: np.ndarray, t: np.ndarray, idx: np.ndarray) -> tuple[
     forward and backward, the farthest 10 % (in spacings) of each direction dropped."""
     P = S.X[idx]
     fwd, inv = _moved(S, R, t, idx)
-    d, j = S.tree.query(np.vstack([fwd, inv]), k=1)
+    d, j = _knn(S.tree, np.vstack([fwd, inv]), k=1, workers=None)
     r = (d / S.spacing[j]).reshape(2, -1)
     j = j.reshape(2, -1)
     keep = r <= np.quantile(r, 0.9, axis=1, keepdims=True)
@@ -422,7 +429,7 @@ def _polish(S: _Sampled, R: np.ndarray, iters: int = 20) -> np.ndarray:
     P = S.X[S.fit]
     t = _fit_translation(S, R, iters=2)
     for _ in range(iters):
-        d, j = S.tree.query(np.vstack(_moved(S, R, t, S.fit)), k=LANDING_K)
+        d, j = _knn(S.tree, np.vstack(_moved(S, R, t, S.fit)), k=LANDING_K, workers=None)
         w = np.exp(-0.5 * (d / S.spacing[j[:, :1]]) ** 2)
         target = np.einsum("mk,mka->ma", w / w.sum(axis=1, keepdims=True), S.X[j])
         fwd, inv = target[: len(P)], target[len(P) :]
@@ -493,7 +500,7 @@ def _subset_ratios(S: _Sampled, Rs: np.ndarray, idx: np.ndarray, exact: bool) ->
     moved = moved.reshape(-1, 3) + S.c
     if exact:
         return _landing(S, moved).reshape(len(Rs), 2, -1)
-    d, j = S.tree.query(moved, k=1, workers=-1)
+    d, j = _knn(S.tree, moved, k=1)
     return (d / S.spacing[j]).reshape(len(Rs), 2, -1)
 
 

@@ -10,6 +10,7 @@ organisers' files do not) skips the check, and so does ``camera=None``.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -34,6 +35,12 @@ class Frame:
     name: str
     rgb: np.ndarray | None
     error: str | None = None
+
+    def pixels(self) -> np.ndarray:
+        """``rgb``; for a frame that could not be read, a `DataError` with its ``error``."""
+        if self.rgb is None:
+            raise DataError(self.error or f"{self.name}: unreadable")
+        return self.rgb
 
 
 def image_files(folder: str | Path) -> list[Path]:
@@ -76,12 +83,11 @@ def image_frames(
     """Frames of ``files`` in order, decoded by ``workers`` threads up to ``prefetch`` frames ahead of the consumer
     (PNG decoding releases the GIL, so it overlaps the networks); each checked against ``camera`` (`read_frame`)."""
     with ThreadPoolExecutor(workers) as pool:
-        pending = [pool.submit(read_frame, f, camera) for f in files[:prefetch]]
+        pending = deque(pool.submit(read_frame, f, camera) for f in files[:prefetch])
         for i in range(len(files)):
-            frame = pending[i].result()
+            frame = pending.popleft().result()  # popped: the frame is released once consumed
             if i + prefetch < len(files):
                 pending.append(pool.submit(read_frame, files[i + prefetch], camera))
-            pending[i] = None  # type: ignore[call-overload]  # release the frame once consumed
             yield frame
 
 

@@ -82,7 +82,7 @@ def run_frames(runtime: PoseRuntime, frames: Iterable[Frame], sink: Sink, report
     start, sink_s = time.perf_counter(), 0.0
     bar = tqdm(desc="infer", unit="frame", disable=not opts.progress)
     for batch in batches(frames, opts.batch_size, report):
-        estimates = runtime.estimate([f.rgb for f in batch])
+        estimates = runtime.estimate([f.pixels() for f in batch])
         t0 = time.perf_counter()
         for f, e in zip(batch, estimates, strict=True):
             if e.detected_box is None:
@@ -100,7 +100,7 @@ def drawn(runtime: PoseRuntime, frame: Frame, e: Estimate) -> np.ndarray:
     """The frame (BGR) with the pose's model points and axes, the crop box and the detector's confidence."""
     label = f"{frame.name}  conf {e.confidence:.2f}" if e.detected_box is not None else f"{frame.name}  no detection"
     axis = 0.5 * runtime.spec.diameter_mm
-    return draw_pose(frame.rgb, e.P, runtime.K, runtime.model_points, axis, e.box, label)
+    return draw_pose(frame.pixels(), e.P, runtime.K, runtime.model_points, axis, e.box, label)
 
 
 def pose_sink(runtime: PoseRuntime, out_dir: Path, draw: bool, video: cv2.VideoWriter | None = None) -> Sink:
@@ -135,7 +135,7 @@ def infer_video(runtime: PoseRuntime, path: str | Path, out_dir: str | Path, opt
     out_dir.mkdir(parents=True, exist_ok=True)
     W, H = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     out_video = out_dir / f"{Path(path).stem}_pose.mp4"
-    writer = cv2.VideoWriter(str(out_video), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H)) if opts.draw else None
+    writer = cv2.VideoWriter(str(out_video), cv2.VideoWriter.fourcc(*"mp4v"), fps, (W, H)) if opts.draw else None
     report = InferReport(str(out_dir), str(runtime.pose_file), video=str(out_video) if writer else None)
     frames = video_frames(cap, runtime.camera, path)
     if opts.max_frames is not None:

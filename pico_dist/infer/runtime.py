@@ -29,7 +29,7 @@ from pico_dist.detect.model import detector_input
 from pico_dist.geometry.pose_encoding import crop_frame, predicted_pose
 from pico_dist.infer.frames import check_frame_size
 from pico_dist.infer.session import ort_session, run_pose
-from pico_dist.infer.spec import ModelSpec, read_spec
+from pico_dist.infer.spec import DetectorSpec, ModelSpec, read_spec
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,8 @@ class PoseRuntime:
         self.pose_session = ort_session(self.pose_file, threads, providers)
         if self.spec.detector is None:
             raise ValueError(f"{self.model_dir / 'model.json'}: no detector (export with --detector)")
-        self.detector_session = ort_session(self.model_dir / self.spec.detector.file, threads, providers)
+        self.detector: DetectorSpec = self.spec.detector
+        self.detector_session = ort_session(self.model_dir / self.detector.file, threads, providers)
         self.model_points = np.load(self.model_dir / self.spec.model_points_file)
         self.K = self.spec.K_array
         self.camera: Camera | None = None  # the config.yaml K came from (use_camera); None: the exported K
@@ -88,10 +89,10 @@ class PoseRuntime:
 
     def detect(self, rgbs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray | None, float, int]]:
         """Per frame (RGB (H,W,3) uint8): (crop box (4,), detected tight box or None, confidence, candidates)."""
-        d, s = self.spec.detector, self.spec
+        d, s = self.detector, self.spec
         inputs = detector_input(list(rgbs), d.input_size)
         probs = self.detector_session.run(None, {self.detector_session.get_inputs()[0].name: inputs})[0][:, 0]
-        out = []
+        out: list[tuple[np.ndarray, np.ndarray | None, float, int]] = []
         for prob, rgb in zip(probs, rgbs, strict=True):
             size = (rgb.shape[1], rgb.shape[0])
             cands = candidates_from_prob(prob, d.input_size, size, d.threshold, d.join_px)

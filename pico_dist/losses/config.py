@@ -100,7 +100,7 @@ class LossConfig:
         return bool(DECODER_TERMS & set(self.active))
 
     def term(self, name: str) -> Callable[[dict, dict], Tensor]:
-        options = {
+        options: dict[str, dict[str, object]] = {
             "depth": {"si_lambda": self.depth_si_lambda},
             "projection": {
                 "hull": self.projection_hull,
@@ -112,8 +112,8 @@ class LossConfig:
                 "soft_grid_px": self.soft_grid_px,
                 "soft_sigma_px": self.soft_sigma_px,
             },
-        }.get(name, {})
-        return partial(REGISTRY[name], **options)
+        }
+        return partial(REGISTRY[name], **options.get(name, {}))
 
 
 def per_sample_losses(out: dict, batch: dict, config: LossConfig) -> dict[str, Tensor]:
@@ -132,5 +132,8 @@ def compute_losses(out: dict, batch: dict, config: LossConfig) -> tuple[Tensor, 
             f"{list(batch.get('name', []))[:8]})"
         )
     weights = config.resolved_weights
-    total = sum(weights[k] * v for k, v in values.items())
+    weighted = [weights[k] * v for k, v in values.items()]
+    if not weighted:
+        raise ValueError("no active loss term: every weight is 0")
+    total = sum(weighted[1:], start=weighted[0])
     return total, values

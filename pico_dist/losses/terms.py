@@ -76,9 +76,9 @@ def hull_mask(uv_px: np.ndarray, size: int, kind: str = "concave", ratio: float 
         return mask
     if kind == "concave":
         poly = shapely.concave_hull(shapely.MultiPoint(uv), ratio=ratio)
-        if poly.geom_type != "Polygon":
+        if not isinstance(poly, shapely.Polygon):
             poly = poly.convex_hull
-        if poly.geom_type != "Polygon":
+        if not isinstance(poly, shapely.Polygon):
             return mask
         ring = np.asarray(poly.exterior.coords)
     elif kind == "convex":

@@ -223,7 +223,7 @@ def _adds_one_frame_reference(
 ) -> float:
     """ADD-S of one frame the organisers' way: a KD-tree of the predicted points, queried with the ground truth."""
     dist, _ = cKDTree(_transform(R_pred, t_pred, pts)).query(_transform(R_gt, t_gt, pts), k=1, workers=-1)
-    return float(dist.mean())
+    return float(np.mean(dist))
 
 
 def _adds_distance_mm_reference(

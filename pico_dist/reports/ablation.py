@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,7 @@ def published_by_preset(key: str) -> dict[str, dict[str, float]]:
     """The paper's Table 2 for one split key: preset -> {trans_error_mm, rot_error_deg} (empty: no row)."""
     label_to_preset = {v: k for k, v in PAPER_ABLATION_ROWS.items()}
     return {
-        label_to_preset[p["losses"]]: {"trans_error_mm": p["trans_error_mm"], "rot_error_deg": p["rot_error_deg"]}
+        label_to_preset[str(p["losses"])]: {m: float(p[m]) for m in ("trans_error_mm", "rot_error_deg")}
         for p in published_ablation()
         if p["split"] == key and p["losses"] in label_to_preset
     }
@@ -219,15 +220,17 @@ def _per_seed(
         names = {mats[p][0] for p in mats}
         if len(names) != 1:
             raise ValueError(f"{key} seed {s} ({box} boxes): {', '.join(mats)} were evaluated on different frames")
-        out.append(sum(w * mats[p][1] for p, w in contrast))
+        terms = [w * mats[p][1] for p, w in contrast]
+        out.append(sum(terms[1:], start=terms[0]))
     return out, True
 
 
 def _seed_contrast(
     runs: Mapping[str, Mapping[int, Mapping]], contrast: Contrast, seed: int, key: str, box: str, metric: str
 ) -> float:
-    values = {p: metrics_of(runs[p][seed], box)[key].get(metric) for p, _ in contrast}
-    missing = [p for p, v in values.items() if v is None]
+    found = {p: metrics_of(runs[p][seed], box)[key].get(metric) for p, _ in contrast}
+    values = {p: v for p, v in found.items() if v is not None}
+    missing = [p for p in found if p not in values]
     if missing:
         raise ValueError(f"{', '.join(missing)} seed {seed}: no {metric} for {key} ({box} boxes)")
     return sum(w * values[p] for p, w in contrast)
@@ -292,7 +295,7 @@ def ablation_report(
     draws: int = DRAWS,
     seed: int = 0,
     timings: Mapping[str, float] | None = None,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Everything behind the report, as plain values (JSON-able): the headline box source, one seed table per
     box source (headline first, then mask boxes), the bootstrap intervals of every contrast, the verdicts per box
     source and split, the failed trials and ``timings`` ({part: seconds})."""
@@ -480,7 +483,7 @@ def _verdict_section(report: Mapping) -> list[str]:
     ]
     claims = [(c["text"], c["rule"], c["stated"]) for c in report["claims"]]
     lines += _md_table(["claim", "rule", "where the paper states it"], claims)
-    untested = sorted({p["split"] for p in published_ablation()} - set(report["splits"]))
+    untested = sorted({str(p["split"]) for p in published_ablation()} - set(report["splits"]))
     tested = ", ".join(_split_name(k, report) for k in report["splits"])
     lines += ["", f"Splits of this sweep: {tested}" + (f"; not in it: {', '.join(untested)}." if untested else ".")]
     for box in report["boxes"]:

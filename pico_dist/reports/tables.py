@@ -15,6 +15,7 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TypeGuard
 
 from pico_dist.metrics import PoseMetrics
 from pico_dist.reports.published import (
@@ -284,7 +285,7 @@ def _columns(rows: Sequence[Mapping]) -> list[str]:
     return list(cols)
 
 
-def _is_number(v: object) -> bool:
+def _is_number(v: object) -> TypeGuard[numbers.Real]:
     return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
 

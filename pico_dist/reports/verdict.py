@@ -212,8 +212,9 @@ def _check_sentence(check: Check, result: ContrastResult | None) -> str:
 
 
 def _paper_sentence(checks: Sequence[Check], published: Mapping[str, Mapping[str, float]]) -> tuple[str, bool | None]:
-    ivs = [_published_interval(c, m, published) for c, m, _ in checks]
-    if any(iv is None for iv in ivs):
+    found = [_published_interval(c, m, published) for c, m, _ in checks]
+    ivs = [iv for iv in found if iv is not None]
+    if len(ivs) < len(found):
         return "no published row for this split", None
     shows = decide([iv.sign() for iv in ivs], checks[0][2]) == REPRODUCED
     values = "; ".join(

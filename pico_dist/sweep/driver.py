@@ -124,7 +124,7 @@ def tracking_server(uri: str | None, while_starting: Callable[[], None] = lambda
 
         def starting() -> None:
             # The server's process exists now (MlflowServer.start launched it before calling this).
-            watched.enter_context(server_watchdog(server._proc.pid))
+            watched.enter_context(server_watchdog(server.pid))
             while_starting()
 
         server.start(starting)
@@ -174,6 +174,7 @@ def server_watchdog(pid: int) -> Iterator[subprocess.Popen]:
     started = psutil.Process(pid).create_time()
     cmd = [sys.executable, "-c", _WATCHDOG, str(pid), repr(started)]
     watchdog = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    assert watchdog.stdin is not None  # stdin=PIPE
     try:
         yield watchdog
     finally:

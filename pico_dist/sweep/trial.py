@@ -372,7 +372,9 @@ def _run_distributed(overrides: list[str], spec: TrialSpec, out_dir: Path, run_t
         run_config=ray.train.RunConfig(
             name=out_dir.name,
             storage_path=str(Path(spec.sweep_dir).resolve() / "tune" / "train"),
-            callbacks=[TuneReportCallback()],
+            # ray.train binds RunConfig to Train v2's (callbacks: UserCallback) at import time, as
+            # RAY_TRAIN_V2_ENABLED (default on) says; mypy reads the v1 binding, whose callbacks are Tune's.
+            callbacks=[TuneReportCallback()],  # type: ignore[list-item]
         ),
     )
     trainer.fit()

@@ -121,10 +121,10 @@ def _materials(rng: np.random.Generator, tool: str) -> list[Material]:
         return float(x * rng.uniform(lo, hi))
 
     steel = rng.uniform(0.55, 0.85)
-    tint = (1.0, 1.0, 1.02) if tool == "LND" else (1.03, 1.0, 0.95)
+    r, g, b = (1.0, 1.0, 1.02) if tool == "LND" else (1.03, 1.0, 0.95)  # the tint
     clevis = Material(
-        albedo=tuple(j(0.14) * c for c in tint),
-        specular=tuple(steel * c for c in tint),
+        albedo=(j(0.14) * r, j(0.14) * g, j(0.14) * b),  # a jitter per channel
+        specular=(steel * r, steel * g, steel * b),
         shininess=j(40.0, 0.4, 2.0),
         env=j(0.7),
         roughness_env=j(0.25),
@@ -181,8 +181,8 @@ def _sensor_noise(rng: np.random.Generator, sigma: float) -> np.ndarray:
     """(H,W,3) float32 image noise of std about ``sigma``: colour noise correlated over 2x2 pixels (as after
     demosaicing) plus per-pixel luminance noise (uniform, same variance)."""
     W, H = SIZE
-    chroma = rng.standard_normal((H // 2, W // 2, 3), dtype=np.float32)
-    chroma = cv2.resize(chroma, (W, H), interpolation=cv2.INTER_LINEAR)
+    half = rng.standard_normal((H // 2, W // 2, 3), dtype=np.float32)
+    chroma = cv2.resize(half, (W, H), interpolation=cv2.INTER_LINEAR)
     luma = (rng.random((H, W, 1), dtype=np.float32) - np.float32(0.5)) * np.float32(np.sqrt(12.0))
     return np.float32(sigma * 0.8) * chroma + np.float32(sigma * 0.6) * luma
 
@@ -289,6 +289,7 @@ def _paint_blob(rng: np.random.Generator, img: np.ndarray, tissue: np.ndarray, o
     """Paint the 2D occluder ``occ.blob`` into img (H,W,3) linear RGB, in place: its own texture
     (`blob_appearance`), or for ``occ.scene_texture`` the scene's tissue (H,W,3) brightened as nearer; a soft
     darkening towards the rim gives it some relief."""
+    assert occ.blob is not None  # `_finish` paints only an occlusion with a blob
     ys, xs = np.nonzero(occ.blob)
     y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     if occ.scene_texture:
@@ -323,10 +324,10 @@ def _finish(
     light = _light(rng, z_joint)
     mats = _materials(rng, tool)
     tissue = render_tissue(rng, K, SIZE, z_joint * rng.uniform(1.15, 2.0), light)
-    img = tissue.reshape(-1, 3).copy() if occ is not None and occ.scene_texture else tissue.reshape(-1, 3)
+    flat = tissue.reshape(-1, 3).copy() if occ is not None and occ.scene_texture else tissue.reshape(-1, 3)
     idx, rgb = _shade_buffer(scene, K, mats, light)
-    img[idx] = rgb
-    img = img.reshape(H, W, 3)
+    flat[idx] = rgb
+    img = flat.reshape(H, W, 3)
     if occ is not None and occ.blob is not None:
         _paint_blob(rng, img, tissue, occ, light)
     # vignetting of the endoscope optics

@@ -300,6 +300,7 @@ def build_instrument(tool: str, n_points: int = JOINT_POINTS) -> InstrumentModel
     # The render mesh keeps the parts (and their materials; the z-buffer hides inner faces); the joint's points
     # lie on the outer surface only: the boolean union of the parts (manifold3d).
     render = trimesh.util.concatenate([p for p, _ in parts])
+    assert isinstance(render, trimesh.Trimesh)  # meshes concatenate to a mesh (trimesh types it as any Geometry)
     materials = np.concatenate([np.full(len(p.faces), m, dtype=np.int64) for p, m in parts])
     joint = trimesh.boolean.union([p for p, _ in parts], engine="manifold")
     rng = np.random.default_rng(np.random.SeedSequence([_tool_seed(tool), 1]))

@@ -136,7 +136,7 @@ class RasterBuffer:
     def _dense(self, values: np.ndarray, fill: float, dtype: type) -> np.ndarray:
         W, H = self.size
         shape = (H * W,) + values.shape[1:]
-        out = np.full(shape, fill, dtype=dtype)
+        out: np.ndarray = np.full(shape, fill, dtype=dtype)
         out[self.px_index] = values
         return out.reshape((H, W) + values.shape[1:])
 
@@ -192,7 +192,8 @@ def empty_buffer(size: tuple[int, int]) -> RasterBuffer:
     """A background-only buffer for an image ``size`` = (W, H) px."""
     z3 = np.zeros((0, 3), dtype=np.float32)
     e = np.zeros(0, dtype=np.int64)
-    return RasterBuffer(tuple(size), e, np.zeros(0), e, z3, z3, e, e)
+    W, H = size
+    return RasterBuffer((W, H), e, np.zeros(0), e, z3, z3, e, e)
 
 
 def _row_spans(p: np.ndarray, H: int) -> tuple[np.ndarray, np.ndarray]:

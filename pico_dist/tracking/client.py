@@ -45,9 +45,10 @@ class Tracker:
         self.run_id: str | None = None
         self._outbox: Outbox | None = None  # the run's logging queue (`pico_dist.tracking.outbox`)
         self.experiment_id: str | None = None
-        self.uri = resolve_tracking_uri(uri) if enabled else None
+        self.uri: str | None = None
         if not enabled:
             return
+        self.uri = resolve_tracking_uri(uri)
         check_tracking_uri(self.uri)
         import mlflow
 
@@ -108,7 +109,7 @@ class Tracker:
 
     def browse_lines(self, what: str = "run") -> list[str]:
         """`browse_lines` of this run (call before `end`); empty when tracking is off."""
-        if not self.enabled or self.run_id is None:
+        if not self.enabled or self.uri is None or self.experiment_id is None or self.run_id is None:
             return []
         return browse_lines(self.uri, self.experiment_id, self.run_id, what)
 

@@ -29,7 +29,10 @@ def dataset_input(
     with warnings.catch_warnings():  # a local path matches two equivalent registered sources
         warnings.simplefilter("ignore", UserWarning)
         src = resolve_dataset_source(str(Path(source).resolve()))
-    entity = MetaDataset(src, name=name, digest=digest)._to_mlflow_entity()  # what mlflow.log_input sends
+    # MLflow's Dataset marks `profile` abstract but is no ABC, and MetaDataset (which does not define it) is what
+    # mlflow.log_input builds: mypy takes the marker for an abstract class.
+    meta = MetaDataset(src, name=name, digest=digest)  # type: ignore[abstract]
+    entity = meta._to_mlflow_entity()  # what mlflow.log_input sends
     input_tags = {**{k: str(v) for k, v in (tags or {}).items()}, MLFLOW_DATASET_CONTEXT: context}
     return {f: getattr(entity, f) for f in DATASET_FIELDS}, input_tags
 

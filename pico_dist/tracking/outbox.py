@@ -152,8 +152,8 @@ def send(client, run_id: str, records: Sequence[Record], base: Path | None = Non
         client.log_image(run_id, image, key=r["key"], step=r["step"], timestamp=r["timestamp"])
     elif op == "dataset":
         dataset = Dataset(**r["dataset"])
-        tags = [InputTag(k, v) for k, v in r["tags"].items()]
-        client.log_inputs(run_id, datasets=[DatasetInput(dataset, tags)])
+        input_tags = [InputTag(k, v) for k, v in r["tags"].items()]
+        client.log_inputs(run_id, datasets=[DatasetInput(dataset, input_tags)])
     elif op == "terminate":
         client.set_terminated(run_id, r["status"], r["end_time"])
     else:

@@ -8,6 +8,7 @@ import subprocess
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import TextIO
 
 import requests
 
@@ -40,7 +41,14 @@ class MlflowServer:
         self.uri = f"http://127.0.0.1:{self.port}"
         self.startup_timeout_s = startup_timeout_s
         self._proc: subprocess.Popen | None = None
-        self._log = None
+        self._log: TextIO | None = None
+
+    @property
+    def pid(self) -> int:
+        """The server process's id, once `start` has launched it."""
+        if self._proc is None:
+            raise RuntimeError(f"{self.uri}: the mlflow server has not been started")
+        return self._proc.pid
 
     def start(self, while_starting: Callable[[], None] | None = None) -> MlflowServer:
         """Launch the server and wait for its health check; ``while_starting`` runs in between (a sweep starts Ray

@@ -117,4 +117,4 @@ def _check_database_host(uri: str, name: str, default_port: int, timeout_s: floa
 
 
 def is_server(uri: str | None) -> bool:
-    return bool(uri) and uri.startswith(("http://", "https://"))
+    return uri is not None and uri.startswith(("http://", "https://"))

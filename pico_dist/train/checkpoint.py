@@ -19,7 +19,10 @@ from pico_dist.io import atomic_write
 
 def rng_state() -> dict[str, Any]:
     """RNG states as plain types and tensors (loadable with weights_only=True)."""
-    kind, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 - the global state is what we save
+    legacy = np.random.get_state(legacy=True)  # noqa: NPY002 - the global state is what we save
+    if not isinstance(legacy, tuple):  # the global RandomState is always MT19937, whose legacy state is a tuple
+        raise TypeError(f"numpy's global RNG state is not MT19937's tuple: {type(legacy).__name__}")
+    kind, keys, pos, has_gauss, cached = legacy
     state: dict[str, Any] = {
         "python": random.getstate(),
         "numpy": {

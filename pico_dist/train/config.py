@@ -346,7 +346,7 @@ def _to_object(node: DictConfig, prefix: str = "") -> Any:
     for name in node:
         child = node[name]
         if isinstance(child, DictConfig) and dataclasses.is_dataclass(OmegaConf.get_type(child)):
-            _to_object(child, f"{prefix}{name}.")
+            _to_object(child, f"{prefix}{name!s}.")
     try:
         return OmegaConf.to_object(node)
     except FieldValueError as e:
@@ -357,7 +357,9 @@ def _build(layers: list[Any], where: str) -> JobConfig:
     """The config of the merged layers. Each section checks its own fields (`FieldValueError` in its
     ``__post_init__``, OmegaConf the types and ``Literal`` choices); no check spans two sections yet."""
     try:
-        return _to_object(OmegaConf.merge(OmegaConf.structured(JobConfig), *layers))
+        merged = OmegaConf.merge(OmegaConf.structured(JobConfig), *layers)
+        assert isinstance(merged, DictConfig)  # merged into a structured config's DictConfig
+        return _to_object(merged)
     except OmegaConfBaseException as e:
         raise _config_error(e, where) from e
     except ConfigError as e:
@@ -395,7 +397,7 @@ def _section_of(layer: dict[str, Any], path: list[str]) -> dict[str, Any] | None
     return node
 
 
-def _renamed_layer(layer: dict[str, Any], where: str | None) -> dict[str, Any]:
+def _renamed_layer(layer: dict[Any, Any], where: str | None) -> dict[Any, Any]:
     """A copy of ``layer`` (nested dicts: a stored config or a YAML file) with its old keys (`RENAMED_KEYS`) moved to
     their new places; ``where`` `` (configs/x.yaml)``: warn once per old key, naming it (None: a stored config,
     silently). Setting a key under both names is an error."""
@@ -430,8 +432,9 @@ def yaml_problem(e: yaml.YAMLError) -> str:
     what = str(getattr(e, "problem", None) or str(e).splitlines()[0])
     context = getattr(e, "context", None)
     if context:
-        started = context_mark is not None and mark is not None and context_mark.line != mark.line
-        what += f" {context}" + (f" started at line {context_mark.line + 1}" if started else "")
+        what += f" {context}"
+        if context_mark is not None and mark is not None and context_mark.line != mark.line:
+            what += f" started at line {context_mark.line + 1}"
     mark = mark or context_mark
     return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark is not None else what
 
@@ -459,14 +462,15 @@ def _file_layer(path: Path) -> DictConfig:
         raise _yaml_error(path, e) from e
     except OmegaConfBaseException as e:
         raise ConfigError(f"{path}: {str(e).splitlines()[0]}") from e
-    if top is not None and not isinstance(top, dict):
+    if not isinstance(top, dict | None) or not isinstance(layer, DictConfig):  # (a list's layer is a ListConfig)
         raise ConfigError(
             f"{path}: the top level must be a mapping of sections (data:, model:, loss:, train:, eval:, tracking:), "
             f"got {_yaml_kind(top)}"
         )
     if top:  # old keys (`RENAMED_KEYS`) moved to their new places, with a warning naming the file
         given = OmegaConf.to_container(layer, resolve=False)
-        renamed = _renamed_layer(given, f" ({path})")  # type: ignore[arg-type]
+        assert isinstance(given, dict)  # the container of a YAML mapping
+        renamed = _renamed_layer(given, f" ({path})")
         if renamed != given:
             layer = OmegaConf.create(renamed)
     return layer

@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 
 from pico_dist.data.crop import BoxSource, mask_box
 from pico_dist.data.dataset import PICODataset
-from pico_dist.data.surgripe import DataError, SurgRIPESplit, read_mask
+from pico_dist.data.surgripe import SurgRIPESplit, read_mask
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.geometry.rotations import project_to_so3
 from pico_dist.metrics import PoseMetrics, pose_metrics
@@ -211,11 +211,7 @@ class ExportedPoses:
         n, step = len(split), self.batch_size
         for start in tqdm(range(0, n, step), desc=f"predict {split.tool}/{split.split} ({boxes} boxes)", leave=False):
             files = split.frames[start : start + step]
-            frames = [read_frame(f.image) for f in files]
-            bad = [f.error for f in frames if f.rgb is None]
-            if bad:
-                raise DataError(bad[0])
-            rgbs = [f.rgb for f in frames]
+            rgbs = [read_frame(f.image).pixels() for f in files]  # DataError for an unreadable one
             if boxes == "detector":
                 poses += [e.P for e in self.runtime.estimate(rgbs)]
             else:
@@ -434,6 +430,7 @@ def evaluate_model(
     if headline == "detector":
         from pico_dist.detect.detector import load_detector
 
+        assert detector  # `headline_box_source` gives "detector" only with one
         det = load_detector(detector)
     source = CheckpointPoses(model, cfg, det, device, cache_dir)
     return evaluate_poses(source, data_root, tool, splits, out_dir, headline, skip_missing, train_split)

@@ -462,8 +462,9 @@ def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
         load_detector(cfg.eval.detector)  # a wrong eval.detector fails now, not after the epochs
     check_eval_splits(cfg)  # a missing test split fails now, not after the epochs
     resume = resume_path(cfg)
-    ckpt = load_checkpoint(resume) if resume is not None else None
-    if ckpt is not None:  # a checkpoint of another encoder fails now, in one line
+    ckpt = None
+    if resume is not None:
+        ckpt = load_checkpoint(resume)  # a checkpoint of another encoder fails now, in one line
         check_model_state(resume, ckpt["model"], None, cfg.model.encoder, cfg.model.rotation, "this run's config")
     if previous and accelerator.is_main_process:
         clear_previous_run(previous)
@@ -471,10 +472,10 @@ def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
     set_seed(cfg.train.seed)
     split, train_ds, val_ds = build_datasets(cfg)
     # Workers are re-created each epoch (not persistent) so that their seeds follow the epoch's seed.
-    loader_kw = dict(num_workers=cfg.data.num_workers)
+    workers = cfg.data.num_workers
     sampler = EpochShuffleSampler(len(train_ds), cfg.train.seed)
-    train_loader = DataLoader(train_ds, batch_size=cfg.train.batch_size, sampler=sampler, **loader_kw)
-    val_loader = DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False, **loader_kw)
+    train_loader = DataLoader(train_ds, batch_size=cfg.train.batch_size, sampler=sampler, num_workers=workers)
+    val_loader = DataLoader(val_ds, batch_size=cfg.train.batch_size, shuffle=False, num_workers=workers)
     model = build_model(cfg, train_ds)
     if cfg.train.sync_batchnorm and accelerator.num_processes > 1 and torch.cuda.is_available():
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
@@ -548,9 +549,9 @@ def _start_tracking(cfg: JobConfig, run: _Run, resumed: bool) -> None:
     if run.tracker.enabled:  # the TRAIN split as the run's training input; its digest tells the data apart
         d = cfg.data
         n = len(run.split) if d.max_frames is None else min(d.max_frames, len(run.split))
-        tags["data_digest"] = split_digest(run.split, n)
+        tags["data_digest"] = digest = split_digest(run.split, n)
         input_tags = {"frames": n, "val_fraction": d.val_fraction, "split_seed": d.split_seed}
-        run.tracker.log_dataset(f"{d.tool}/{d.train_split}", tags["data_digest"], d.root, "training", input_tags)
+        run.tracker.log_dataset(f"{d.tool}/{d.train_split}", digest, d.root, "training", input_tags)
     run.tracker.set_tags({**tags, **facts, **cfg.tracking.tags})
     run.tracker.log_artifact(run.out_dir / "config.yaml")
 
@@ -559,7 +560,9 @@ def _log_pose_images(cfg: JobConfig, run: _Run, epoch: int) -> None:
     """Main process: the first validation crops with the predicted and true axes, as the run's image at ``epoch``."""
     if run.tracker.enabled:
         model, count = run.accelerator.unwrap_model(run.model), cfg.tracking.pose_images_count
-        grid = validation_pose_grid(model, run.val_loader.dataset, count, run.accelerator.device)
+        val_ds = run.val_loader.dataset
+        assert isinstance(val_ds, PICODataset)  # the loader `_setup` built on `build_datasets`' val set
+        grid = validation_pose_grid(model, val_ds, count, run.accelerator.device)
         run.tracker.log_image(grid, POSE_IMAGES_KEY, epoch)
 
 
@@ -631,7 +634,7 @@ def _log_training_curves(result: TrainResult, tracker: Tracker, out_dir: Path) -
     from pico_dist.reports.plots import training_curves_plot
 
     if result.history:
-        series = {
+        series: dict[str, list[float]] = {
             k: [h[k] for h in result.history]
             for k in ("train/loss", "val/loss", "val/trans_error_mm", "val/rot_error_deg", "val/add_10")
             if k in result.history[0]

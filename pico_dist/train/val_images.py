@@ -4,13 +4,19 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
-from torch.utils.data import Dataset, default_collate
+from torch.utils.data import default_collate
 
 from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.reports.pose_grid import pose_grid
+
+if TYPE_CHECKING:
+    from pico_dist.data.dataset import PICODataset
+    from pico_dist.models import PICO
 
 #: The key the grid is logged under (the run's Images tab).
 POSE_IMAGES_KEY = "val/pose_axes"
@@ -30,9 +36,9 @@ def denormalise_images(x: torch.Tensor) -> np.ndarray:
 
 @torch.no_grad()
 def validation_pose_grid(
-    model: torch.nn.Module, dataset: Dataset, count: int = 8, device: str | torch.device = "cpu", cols: int = 4
+    model: PICO, dataset: PICODataset, count: int = 8, device: str | torch.device = "cpu", cols: int = 4
 ) -> np.ndarray:
-    """The first ``count`` items of ``dataset`` (a `PICODataset`, always the same frames) through ``model``'s pose
+    """The first ``count`` items of ``dataset`` (always the same frames) through ``model``'s pose
     path (eval mode; the caller's train/eval mode is restored), drawn by `pose_grid` with axes half the model's
     diameter long. Returns (H,W,3) uint8 RGB."""
     items = [dataset[i] for i in range(min(count, len(dataset)))]
