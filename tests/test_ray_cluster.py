@@ -21,7 +21,8 @@ import pytest
 import yaml
 from helpers import BIN, ROOT, error_line, run_failing
 
-pytest.importorskip("ray")
+# sshd on 127.0.0.1:22 and `ray start --head` on Ray's default ports: one worker runs these, in turn.
+pytestmark = pytest.mark.xdist_group("ray-head")
 
 SWEEPS = ROOT / "sweeps"
 SWEEP_ENV = {"RAY_DEDUP_LOGS": "0", "TQDM_DISABLE": "1", "PYTHONUNBUFFERED": "1", "RAY_USAGE_STATS_ENABLED": "0"}
@@ -231,13 +232,36 @@ def _check_sweep(uri: str, sweep: Path) -> list[dict]:
     return rows
 
 
+def _local_smoke_grid(base: Path, data: Path, logs: Path) -> dict[str, float | None]:
+    """`python sweeps/ablation.py --smoke` on a local 2-CPU Ray with its own MLflow server and a fresh home: the
+    times of the grid the cluster ran."""
+    from pico_dist.tracking.server import MlflowServer
+
+    times: dict[str, float | None] = {}
+    local_home, local_tmp = base / "local-home", base / "lr"
+    local_home.mkdir()
+    local_tmp.mkdir()
+    with MlflowServer(base / "mlflow-local") as server:
+        drop = ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "PICO_CACHE_DIR")
+        local_env = {k: v for k, v in os.environ.items() if k not in drop}
+        local_env.update(SWEEP_ENV, HOME=str(local_home), RAY_TMPDIR=str(local_tmp), OMP_NUM_THREADS="1")
+        local = [sys.executable, str(SWEEPS / "ablation.py"), "--smoke", "--data", str(data), "--tracking-uri",
+                 server.uri, "--out", str(base / "local-out")]  # fmt: skip
+        proc, times["local_smoke_grid_s"] = _timed(local, logs / "local.log", 1500, cwd=local_home, env=local_env)
+        assert proc.returncode == 0, _shown(proc, local)
+        _check_sweep(server.uri, base / "local-out" / "smoke-ablation")
+        times["local_grid_driver_s"] = _driver_seconds(proc.stdout, "smoke-ablation")
+    return times
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(3000)
 def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_on_localhost(tmp_path) -> None:
     """`ray up -y` the on-prem cluster file with head_ip 127.0.0.1 (a throwaway user over a private sshd), the
     `ray submit … --smoke` line of docs/sweeps.md against a data set in a temp folder and the test's MLflow server, the
     parent run and its six children checked there, then `ray down -y` + `ray stop`: no process of the user or of
-    the sshd is left. The same grid then runs here (`python sweeps/ablation.py --smoke`), for its time."""
+    the sshd is left. With RAY_SUBMIT_RESULTS set (benchmarks/results/ray_submit.json), the same grid then runs here
+    (`python sweeps/ablation.py --smoke`), for its time."""
     import onprem_cluster
     import psutil
 
@@ -302,22 +326,9 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
         assert not onprem_cluster.port_taken(onprem_cluster.SSH_PORT)
         times["user_processes_left_after_ray_down"] = len(after_down)
 
-        # The same grid here, for comparison: a local 2-CPU Ray, the same data and MLflow server, a fresh home.
-        local_home, local_tmp = base / "local-home", base / "lr"
-        local_home.mkdir()
-        local_tmp.mkdir()
-        with MlflowServer(base / "mlflow-local") as server:
-            drop = ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "PICO_CACHE_DIR")
-            local_env = {k: v for k, v in os.environ.items() if k not in drop}
-            local_env.update(SWEEP_ENV, HOME=str(local_home), RAY_TMPDIR=str(local_tmp), OMP_NUM_THREADS="1")
-            local = [sys.executable, str(SWEEPS / "ablation.py"), "--smoke", "--data", str(data), "--tracking-uri",
-                     server.uri, "--out", str(base / "local-out")]  # fmt: skip
-            proc, times["local_smoke_grid_s"] = _timed(
-                local, tmp_path / "local.log", 1500, cwd=local_home, env=local_env
-            )
-            assert proc.returncode == 0, _shown(proc, local)
-            _check_sweep(server.uri, base / "local-out" / "smoke-ablation")
-            times["local_grid_driver_s"] = _driver_seconds(proc.stdout, "smoke-ablation")
+        # The same grid here, for comparison, only when the times are kept: it measures (test_sweeps.py tests it).
+        if os.environ.get("RAY_SUBMIT_RESULTS"):
+            times.update(_local_smoke_grid(base, data, tmp_path))
     finally:
         shutil.rmtree(base, ignore_errors=True)
     result = {

@@ -186,6 +186,7 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> 
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray-head")  # `ray start --head` takes Ray's default client port, as the on-prem tests do
 def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_path) -> None:
     """`ray start --head` plus a second `ray start --address` with its own resources, on localhost; the sweep joins
     it with --address and its trials run on both nodes."""
