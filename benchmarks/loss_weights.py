@@ -127,12 +127,11 @@ def rel(path: Path) -> str:
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
-def reused_parts(reuse: Path) -> dict:
-    """An earlier run's search and paper-arm wall times, under ``reused_…`` names, and its paper arm's records."""
+def reused_run(reuse: Path) -> tuple[dict[str, float], dict[str, list[dict]]]:
+    """An earlier run's search and paper-arm wall times (under ``reused_…`` names), and its paper arm's records."""
     times = json.loads((reuse / "loss_weights_parts.json").read_text())
-    parts: dict = {f"reused_{k}": times[k] for k in ("search_s", "rerun_paper_s") if k in times}
-    parts["records"] = {"paper": json.loads((reuse / "paper_arm_records.json").read_text())}
-    return parts
+    parts = {f"reused_{k}": times[k] for k in ("search_s", "rerun_paper_s") if k in times}
+    return parts, {"paper": json.loads((reuse / "paper_arm_records.json").read_text())}
 
 
 def compare(records: list[dict], draws: int = 10_000) -> list[dict]:
@@ -219,7 +218,7 @@ def main() -> int:
     env = {"MLFLOW_TRACKING_URI": f"sqlite:///{out / 'mlflow.db'}", "TQDM_DISABLE": "1"}
     parts_file = out / "loss_weights_parts.json"
     parts = json.loads(parts_file.read_text()) if args.resume and parts_file.is_file() else {}
-    reused = reused_parts(reuse) if reuse is not None else {}
+    reused_times, reused_arms = reused_run(reuse) if reuse is not None else ({}, {})
     try:
         data, detector, data_source = prepare(out, parts, args.resume)
         shared = [f"eval.detector={detector}", "eval.box_source=detector", f"data.cache_dir={out / 'cache'}"]
@@ -246,8 +245,8 @@ def main() -> int:
         parts_file.write_text(json.dumps(parts, indent=1))
     start = time.perf_counter()
     weights = load_config(best).loss.weights
-    records, grid_source = arm_records(out, reused.pop("records", {}))
-    parts = {**reused, **parts}
+    records, grid_source = arm_records(out, reused_arms)
+    parts = {**reused_times, **parts}
     unevaluated = sorted({r["preset"] for r in records if not r.get("metrics")})
     if unevaluated:
         raise SystemExit(f"{out}: the {', '.join(unevaluated)} arm's trials hold no test metrics; nothing to compare")
