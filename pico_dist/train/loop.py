@@ -47,6 +47,7 @@ from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
 from pico_dist.train.model_state import check_model_state, load_model_state
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
+from pico_dist.train.wrapped import bare_model, model_state_dict
 
 
 @dataclass
@@ -523,7 +524,7 @@ def _resume(cfg: JobConfig, run: _Run, resume: Path | None, ckpt: dict[str, Any]
         run.accelerator.load_state(str(resume.parent / "last_state"))
     else:
         m = cfg.model
-        model = run.accelerator.unwrap_model(run.model)
+        model = bare_model(run.accelerator, run.model)
         load_model_state(resume, ckpt["model"], model, m.encoder, m.rotation, "this run's config")
         run.optimizer.load_state_dict(ckpt["optimizer"])
     run.scheduler.load_state_dict(ckpt["scheduler"])
@@ -559,9 +560,10 @@ def _start_tracking(cfg: JobConfig, run: _Run, resumed: bool) -> None:
 def _log_pose_images(cfg: JobConfig, run: _Run, epoch: int) -> None:
     """Main process: the first validation crops with the predicted and true axes, as the run's image at ``epoch``."""
     if run.tracker.enabled:
-        model, count = run.accelerator.unwrap_model(run.model), cfg.tracking.pose_images_count
+        model, count = bare_model(run.accelerator, run.model), cfg.tracking.pose_images_count
         val_ds = run.val_loader.dataset
         assert isinstance(val_ds, PICODataset)  # the loader `_setup` built on `build_datasets`' val set
+        assert isinstance(model, PICO)  # the model `_setup` prepared
         grid = validation_pose_grid(model, val_ds, count, run.accelerator.device)
         run.tracker.log_image(grid, POSE_IMAGES_KEY, epoch)
 
@@ -572,7 +574,7 @@ def _save_epoch(run: _Run, cfg: JobConfig, epoch: int, logs: dict[str, float], i
     acc.wait_for_everyone()
     if acc.distributed_type == DistributedType.DEEPSPEED:
         acc.save_state(str(run.ckpt_dir / "last_state"))  # collective: every rank writes its shard
-    model_state = acc.get_state_dict(run.model)  # collective under ZeRO: every rank takes part
+    model_state = model_state_dict(acc, run.model)  # collective under ZeRO: every rank takes part
     if acc.is_main_process:
         payload = checkpoint_payload(
             acc, model_state, run.optimizer, run.scheduler, cfg, epoch, run.stopper, run.history, run.tracker.run_id
