@@ -235,13 +235,13 @@ def _check_sweep(uri: str, sweep: Path) -> list[dict]:
 def _local_smoke_grid(base: Path, data: Path, logs: Path) -> dict[str, float | None]:
     """`python sweeps/ablation.py --smoke` on a local 2-CPU Ray with its own MLflow server and a fresh home: the
     times of the grid the cluster ran."""
-    from pico_dist.tracking.server import MlflowServer
+    from servers import mlflow_server
 
     times: dict[str, float | None] = {}
     local_home, local_tmp = base / "local-home", base / "lr"
     local_home.mkdir()
     local_tmp.mkdir()
-    with MlflowServer(base / "mlflow-local") as server:
+    with mlflow_server(base / "mlflow-local", "sqlite", None) as server:
         drop = ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "PICO_CACHE_DIR")
         local_env = {k: v for k, v in os.environ.items() if k not in drop}
         local_env.update(SWEEP_ENV, HOME=str(local_home), RAY_TMPDIR=str(local_tmp), OMP_NUM_THREADS="1")
@@ -264,9 +264,9 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
     (`python sweeps/ablation.py --smoke`), for its time."""
     import onprem_cluster
     import psutil
+    from servers import mlflow_server
 
     from pico_dist.synth.generator import generate_dataset
-    from pico_dist.tracking.server import MlflowServer
 
     reason = onprem_cluster.requirements()
     if reason:
@@ -276,7 +276,7 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
     try:
         data = generate_dataset(base / "data", tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4},
                                 progress=False)  # fmt: skip
-        with MlflowServer(base / "mlflow") as server, onprem_cluster.LocalhostNode(base) as node:
+        with mlflow_server(base / "mlflow", "sqlite", None) as server, onprem_cluster.LocalhostNode(base) as node:
             launcher_home = base / "launcher-home"
             launcher_home.mkdir()
             env = node.launcher_env(launcher_home)

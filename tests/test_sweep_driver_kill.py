@@ -1,6 +1,7 @@
-"""A sweep that outlives its driver: `sweeps/ablation.py --smoke` SIGKILLed mid-grid (the driver, not a trial), its
-orphans cleaned up, then the same command with ``--resume``. Real Ray (a Ray temp dir of the test's own, so that
-another Ray on this machine is never touched), a real MLflow server on PostgreSQL, nothing mocked.
+"""A sweep that outlives its driver: `sweeps/ablation.py --smoke` (four of its presets) SIGKILLed mid-grid (the
+driver, not a trial), its orphans cleaned up, then the same command with ``--resume``. Real Ray (a Ray temp dir of
+the test's own, so that another Ray on this machine is never touched), a real MLflow server on PostgreSQL, nothing
+mocked.
 
 The driver runs in a process group of its own; the processes "of the sweep" are those of that group and those whose
 environment names the test's ``RAY_TMPDIR`` (Ray's workers retitle themselves, so their command lines say little).
@@ -28,7 +29,10 @@ pytest.importorskip("ray")
 psutil = pytest.importorskip("psutil")
 
 SWEEP_ENV = {"RAY_DEDUP_LOGS": "0", "TQDM_DISABLE": "1", "PYTHONUNBUFFERED": "1", "RAY_USAGE_STATS_ENABLED": "0"}
-SMOKE_PRESETS = {"rt", "rt+seg", "rt+depth", "rt+seg+depth", "full", "full-soft"}
+#: Four of the smoke grid's six presets (rt, the baseline of the report's deltas, among them): with two trials at a
+#: time, enough for a kill with trials done, one mid-run and one in its first epoch, and a resume with work left.
+PRESETS = ("rt", "rt+seg", "full", "full-soft")
+N_TRIALS = len(PRESETS)
 
 
 def sweep_cmd(data: Path, out: Path, *args: str) -> list[str]:
@@ -159,19 +163,19 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     uri = mlflow_postgres.uri
     out = tmp_path / "sweeps"
     sweep = out / "smoke-ablation"
-    cmd = sweep_cmd(synth_root, out, "--smoke")
+    cmd = sweep_cmd(synth_root, out, "--smoke", "--presets", *PRESETS)
     env = plain_env(MLFLOW_TRACKING_URI=uri)
     started = time.perf_counter()
 
     def half_done() -> bool:
-        """3 trials done, one that has trained an epoch but not finished (it resumes from its checkpoint) and one
-        still in its first (it starts again from epoch 0); else 4 done and one mid-run; else 5 done."""
+        """A trial done, one that has trained an epoch but not finished (it resumes from its checkpoint) and one
+        still in its first (it starts again from epoch 0); else 2 done and one mid-run; else 3 done."""
         done = done_trials(sweep)
         running = [kinds_of(d) for d in trial_dirs(sweep) if d.name not in done]
         mid_run = any("epoch" in k for k in running)
         first_epoch = any("start" in k and "epoch" not in k for k in running)
         n = len(done)
-        return (n >= 3 and mid_run and first_epoch) or (n >= 4 and mid_run) or n >= 5 or first.proc.poll() is not None
+        return (n >= 1 and mid_run and first_epoch) or (n >= 2 and mid_run) or n >= 3 or first.proc.poll() is not None
 
     first = Sweep(cmd, tmp_path, tmp_path / "first.log", env, ray_tmp)
     try:
@@ -186,7 +190,7 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     done_at_kill = {t for t, ev in at_kill.items() if any(e["event"] == "done" for e in ev)}
     mid_run = {t for t, ev in at_kill.items() if t not in done_at_kill and any(e["event"] == "epoch" for e in ev)}
     first_epoch = {t for t, ev in at_kill.items() if [e["event"] for e in ev] == ["start"]}
-    assert 1 <= len(done_at_kill) < 6, at_kill
+    assert 1 <= len(done_at_kill) < N_TRIALS, at_kill
     assert not first.processes(), "processes of the killed sweep are still running"
     state = json.loads((sweep / "sweep.json").read_text())
     assert state["parent_run_id"] and state["sweep_id"]
@@ -198,15 +202,15 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
         second.cleanup()
     log = (tmp_path / "resume.log").read_text()
     assert rc == 0, log[-6000:]
-    assert "sweep smoke-ablation: all 6 trials finished" in log, log[-3000:]
+    assert f"sweep smoke-ablation: all {N_TRIALS} trials finished" in log, log[-3000:]
     total_s = time.perf_counter() - started
 
     # ---- every trial finished once, no epoch trained twice
     rows = json.loads((sweep / "trials.json").read_text())
-    assert len(rows) == 6 and all(r["status"] == "TERMINATED" and r["error"] is None for r in rows), rows
-    assert {r["params"]["loss.preset"] for r in rows} == SMOKE_PRESETS
+    assert len(rows) == N_TRIALS and all(r["status"] == "TERMINATED" and r["error"] is None for r in rows), rows
+    assert {r["params"]["loss.preset"] for r in rows} == set(PRESETS)
     ids = sorted(d.name for d in trial_dirs(sweep))
-    assert sorted(r["trial_id"] for r in rows) == ids and len(ids) == 6
+    assert sorted(r["trial_id"] for r in rows) == ids and len(ids) == N_TRIALS
     resumed = []
     for trial in trial_dirs(sweep):
         ev = events(trial)
@@ -255,7 +259,7 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     md = (sweep / "ablation.md").read_text()
     assert "± " in md and "published" in md and "Δrot vs rt" in md
     records = json.loads((sweep / "ablation_records.json").read_text())
-    assert sorted(r["preset"] for r in records) == sorted(SMOKE_PRESETS)
+    assert sorted(r["preset"] for r in records) == sorted(PRESETS)
     assert all(r["status"] == "TERMINATED" and r["metrics"]["LND"] and r["frames"]["mask"] for r in records)
     for r in rows:  # a trial run again after it finished reports what it finished with
         finished = json.loads((sweep / "trials" / r["trial_id"] / DONE_MARKER).read_text())["metrics"]
@@ -277,7 +281,7 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     assert (rebuilt / "ablation.md").read_text() == md
     assert (rebuilt / "ablation.csv").read_text() == (sweep / "ablation.csv").read_text()
     print(
-        f"killed after {killed_s:.0f} s with {len(done_at_kill)} of 6 trials done, {sorted(mid_run)} mid-run,"
+        f"killed after {killed_s:.0f} s with {len(done_at_kill)} of {N_TRIALS} trials done, {sorted(mid_run)} mid-run,"
         f" {sorted(first_epoch)} in their first epoch;"
         f" resumed from a checkpoint: {sorted(set(resumed))};"
         f" {len(superseded)} superseded child run(s); left by the killed driver: {left_over}; total {total_s:.0f} s"

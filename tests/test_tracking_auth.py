@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import pytest
 import requests
 from helpers import error_line, smoke_command
+from servers import mlflow_server
 
 from pico_dist.errors import TrackingAuthError, TrackingUriError
 from pico_dist.tracking.auth import (
@@ -28,7 +29,6 @@ from pico_dist.tracking.auth import (
     USERNAME_ENV,
     tracking_credentials,
 )
-from pico_dist.tracking.server import MlflowServer
 from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND
 from pico_dist.tracking.uri import check_tracking_uri
 
@@ -86,7 +86,8 @@ def auth_server(tmp_path_factory) -> Iterator[AuthServer]:
         "auth_cache_ttl_seconds = 60\n"  # as docker/mlflow-entrypoint.sh: one password hash per login, not request
     )
     env = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_FLASK_SERVER_SECRET_KEY": secrets.token_hex(16)}
-    with MlflowServer(root / "mlflow", extra_args=["--app-name", "basic-auth"], env=env) as server, logged_in(*ADMIN):
+    auth_server = mlflow_server(root / "mlflow", "sqlite", None, extra_args=["--app-name", "basic-auth"], env=env)
+    with auth_server as server, logged_in(*ADMIN):
         users = get_app_client("basic-auth", tracking_uri=server.uri)
         for name, password in (TRAINER, READER):
             users.create_user(name, password)

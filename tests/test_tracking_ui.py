@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from helpers import ROOT, run, smoke_command, write_organisers_layout
+from servers import mlflow_server
 
 from pico_dist.data.digest import split_digest
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -19,7 +20,6 @@ from pico_dist.sweep.trial import TrialSpec, trial_overrides
 from pico_dist.tracking.datasets import retry_on_duplicate_key
 from pico_dist.tracking.facts import system_metrics_choice
 from pico_dist.tracking.run_names import sweep_run_name
-from pico_dist.tracking.server import MlflowServer
 from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND, browse_lines, run_url, runs_table_url
 from pico_dist.train.config import load_config
 from pico_dist.train.loop import default_run_name
@@ -31,7 +31,7 @@ SMOKE = ROOT / "configs" / "smoke.yaml"
 @pytest.fixture(scope="module")
 def server(postgres, tmp_path_factory):
     """One real MLflow server on PostgreSQL for the module."""
-    with MlflowServer(tmp_path_factory.mktemp("mlflow"), backend_store_uri=postgres.database()) as s:
+    with mlflow_server(tmp_path_factory.mktemp("mlflow"), "postgresql", postgres) as s:
         yield s.uri
 
 
