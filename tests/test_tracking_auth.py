@@ -86,8 +86,8 @@ def auth_server(tmp_path_factory) -> Iterator[AuthServer]:
         "auth_cache_ttl_seconds = 60\n"  # as docker/mlflow-entrypoint.sh: one password hash per login, not request
     )
     env = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_FLASK_SERVER_SECRET_KEY": secrets.token_hex(16)}
-    auth_server = mlflow_server(root / "mlflow", "sqlite", None, extra_args=["--app-name", "basic-auth"], env=env)
-    with auth_server as server, logged_in(*ADMIN):
+    unstarted = mlflow_server(root / "mlflow", "sqlite", None, extra_args=["--app-name", "basic-auth"], env=env)
+    with unstarted as server, logged_in(*ADMIN):
         users = get_app_client("basic-auth", tracking_uri=server.uri)
         for name, password in (TRAINER, READER):
             users.create_user(name, password)

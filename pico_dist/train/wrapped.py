@@ -8,11 +8,11 @@ a DeepSpeed run goes through them here.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 from accelerate import Accelerator
-from accelerate.utils import DistributedType
+from accelerate.utils import DistributedType, is_compiled_module
 from torch.nn.parallel import DataParallel, DistributedDataParallel
 
 
@@ -21,9 +21,8 @@ def bare_model(acc: Accelerator, model: torch.nn.Module) -> torch.nn.Module:
     else the module inside ``torch.compile`` and DDP (or DataParallel), in the order Accelerate wraps them."""
     if acc.distributed_type == DistributedType.DEEPSPEED:
         return acc.unwrap_model(model)
-    inner = getattr(model, "_orig_mod", None)  # torch.compile's OptimizedModule, the outermost wrapper
-    if isinstance(inner, torch.nn.Module):
-        model = inner
+    if is_compiled_module(model):  # torch.compile's OptimizedModule, the outermost wrapper
+        model = cast(torch.nn.Module, model._orig_mod)
     while isinstance(model, DistributedDataParallel | DataParallel):
         model = model.module
     return model
