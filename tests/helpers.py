@@ -22,6 +22,11 @@ from pico_dist.tracking.server import free_port  # noqa: F401 - the tests' ports
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
+#: The pytest-xdist group of the tests that start a Ray sweep or cluster: one worker runs them in turn. The on-prem
+#: and two-node tests take fixed ports (sshd on 22, `ray start --head` on Ray's default ports), and a smoke grid's
+#: checkpoints take a few GB of disk (six trials, each its own `last.pt`/`best.pt` and Tune's copy of them).
+RAY_GROUP = "ray"
+
 #: The files of an ablation report (`pico_dist.sweep.report.write_report`), as an uninterrupted sweep writes them.
 REPORT_FILES = (
     "ablation.md",

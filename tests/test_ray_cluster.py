@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-from helpers import BIN, ROOT, error_line, run_failing
+from helpers import BIN, RAY_GROUP, ROOT, error_line, run_failing
 
-# sshd on 127.0.0.1:22 and `ray start --head` on Ray's default ports: one worker runs these, in turn.
-pytestmark = pytest.mark.xdist_group("ray-head")
+# sshd on 127.0.0.1:22 and `ray start --head` on Ray's default ports: one worker runs these, in turn (RAY_GROUP).
+pytestmark = pytest.mark.xdist_group(RAY_GROUP)
 
 SWEEPS = ROOT / "sweeps"
 SWEEP_ENV = {"RAY_DEDUP_LOGS": "0", "TQDM_DISABLE": "1", "PYTHONUNBUFFERED": "1", "RAY_USAGE_STATS_ENABLED": "0"}

@@ -21,9 +21,11 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import REPORT_FILES, ROOT
+from helpers import RAY_GROUP, REPORT_FILES, ROOT
 
 from pico_dist.sweep.trial import DONE_MARKER, read_attempt_events
+
+pytestmark = pytest.mark.xdist_group(RAY_GROUP)
 
 pytest.importorskip("ray")
 psutil = pytest.importorskip("psutil")

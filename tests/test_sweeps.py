@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from helpers import BIN, ROOT, free_port, run
+from helpers import BIN, RAY_GROUP, ROOT, free_port, run
 
 from pico_dist.io import atomic_link, atomic_write
 from pico_dist.sweep.space import ablation_space, loss_weight_space, parse_objective, trial_label
@@ -89,6 +89,7 @@ def test_loss_weight_space_and_objectives() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(RAY_GROUP)
 def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_path, mlflow_uri) -> None:
     """`python sweeps/ablation.py --smoke` (what CI runs): 6 presets x LND x 1 seed on a local 2-CPU Ray, through a
     real MLflow server; the report is written and logged to the parent run."""
@@ -136,6 +137,7 @@ def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_pat
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(RAY_GROUP)
 def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp_path, mlflow_uri) -> None:
     """TPE through Tune with ASHA, one trial at a time: every trial runs (a stopped one frees its CPU for the next),
     and the best weights come out as a config file that train.py loads."""
@@ -156,6 +158,7 @@ def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(RAY_GROUP)
 def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> None:
     """Trials of 2 Ray Train workers (gloo on the CPU) that Tune stops after their first epoch: the next trial
     still starts, so the stopped trial's workers were released."""
@@ -186,7 +189,7 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> 
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("ray-head")  # `ray start --head` takes Ray's default client port, as the on-prem tests do
+@pytest.mark.xdist_group(RAY_GROUP)
 def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_path) -> None:
     """`ray start --head` plus a second `ray start --address` with its own resources, on localhost; the sweep joins
     it with --address and its trials run on both nodes."""
@@ -272,6 +275,7 @@ def _wait_for(predicate, timeout_s: float, what: str) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(RAY_GROUP)
 def test_a_killed_trial_resumes_from_its_checkpoint_and_a_nan_trial_fails_for_good(synth_root, tmp_path) -> None:
     """SIGKILL a trial's process after its first epoch: Tune retries it (FailureConfig) and it resumes from its last
     checkpoint, not from epoch 0. A trial whose loss turns NaN is recorded as failed with its error; the sweep
