@@ -132,6 +132,20 @@ def test_residual_of_identity_is_zero_and_of_a_turn_is_positive() -> None:
     assert res[0] == 0.0 and res[1] > 0.5
 
 
+def test_a_capped_residual_is_exact_under_the_cap_and_at_most_the_cap_beyond_it() -> None:
+    """The screen of `self_similarity`: a turn that moves no point beyond the cap scores its exact residual, one
+    that moves points farther scores less, but never more than the cap."""
+    pts = knobbed_box(6000)
+    R = np.stack([rot_z(2.0), rot_z(90.0), rot_z(180.0)])
+    exact = nn_residual_mm(pts, R)
+    near_cap = 10.0 * exact[0]  # far above the small turn's residual
+    capped = nn_residual_mm(pts, R, cap_mm=near_cap)
+    assert capped[0] == pytest.approx(exact[0], rel=1e-12)
+    assert np.all(capped <= exact + 1e-12) and np.all(capped <= near_cap)
+    tight = nn_residual_mm(pts, R, cap_mm=exact[1] / 4)  # the quarter turn moves many points farther than this
+    assert tight[1] < exact[1] and tight[1] <= exact[1] / 4
+
+
 def test_rotation_grid_holds_only_rotations_of_at_least_the_minimum_angle() -> None:
     R = rotation_grid(30.0, n_axes=50, angle_step_deg=10.0)
     angles = np.degrees(np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=1))

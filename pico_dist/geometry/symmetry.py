@@ -164,19 +164,30 @@ def _rot(axis: np.ndarray, angle_deg: float | np.ndarray) -> np.ndarray:
 
 
 def nn_residual_mm(
-    points: np.ndarray, rotations: np.ndarray, n_query: int = 2048, tree: cKDTree | None = None
+    points: np.ndarray,
+    rotations: np.ndarray,
+    n_query: int = 2048,
+    tree: cKDTree | None = None,
+    cap_mm: float | None = None,
 ) -> np.ndarray:
     """Mean one-sided nearest-neighbour residual (mm) of points (N,3) mm rotated about their centroid by
     rotations (K,3,3): ``mean_i min_j ‖S (q_i − c) + c − x_j‖`` over a fixed subset q of ``n_query`` points (all
     points as candidates x_j); returns (K,) mm. The identity gives 0. A mean: a small asymmetric part barely
-    moves it (see `symmetry_residual`)."""
+    moves it (see `symmetry_residual`).
+
+    ``cap_mm``: a distance above it counts as ``cap_mm`` (the tree stops searching there, which is what costs most
+    for points moved far off the surface). Exact for a rotation none of whose points lands farther than the cap,
+    as near-symmetries do; a screen, not a residual, otherwise."""
     points = _check_points(points)
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     c = points.mean(axis=0)
     tree = tree or cKDTree(points - c)
     q = _query_points(points, n_query) - c
     moved = np.einsum("kab,nb->kna", rotations, q).reshape(-1, 3)
-    dist, _ = _knn(tree, moved, k=1)
+    if cap_mm is None:
+        dist, _ = _knn(tree, moved, k=1)
+    else:
+        dist = np.minimum(np.asarray(tree.query(moved, k=1, workers=-1, distance_upper_bound=cap_mm)[0]), cap_mm)
     return dist.reshape(len(rotations), len(q)).mean(axis=1)
 
 
@@ -233,6 +244,10 @@ def _refine_mean(
     return f(opt.x), to_R(opt.x)
 
 
+#: The grid screen of `self_similarity` caps distances at this fraction of the bounding-box diagonal.
+SCREEN_CAP = 0.1
+
+
 def self_similarity(
     points: np.ndarray,
     min_angle_deg: float = 30.0,
@@ -244,14 +259,17 @@ def self_similarity(
     """The smallest mean nearest-neighbour residual (`nn_residual_mm`) of points (N,3) mm over rotations of at
     least ``min_angle_deg`` about any axis through their centroid.
 
-    A grid (``n_axes`` axes × angles every ``angle_step_deg``) scored on 512 points, then the ``n_refine``
-    best distinct candidates refined (Nelder-Mead) and scored on ``n_query`` points.
+    A grid (``n_axes`` axes × angles every ``angle_step_deg``) scored on 512 points, with distances capped at
+    `SCREEN_CAP` of the points' bounding-box diagonal (a near-symmetry moves no point that far, so its score is
+    exact), then the ``n_refine`` best distinct candidates refined (Nelder-Mead) and scored on ``n_query`` points,
+    uncapped.
     """
     points = _check_points(points)
     c = points.mean(axis=0)
     tree = cKDTree(points - c)
     R_grid = rotation_grid(min_angle_deg, n_axes, angle_step_deg)
-    res = nn_residual_mm(points, R_grid, n_query=512, tree=tree)
+    cap_mm = SCREEN_CAP * float(np.linalg.norm(np.ptp(points, axis=0)))
+    res = nn_residual_mm(points, R_grid, n_query=512, tree=tree, cap_mm=cap_mm)
     best_res, best_R = np.inf, np.eye(3)
     for i in _distinct_minima(R_grid, res, n_refine, 2 * angle_step_deg):
         r, R = _refine_mean(points, tree, R_grid[i], min_angle_deg, n_query)
