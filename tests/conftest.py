@@ -4,11 +4,30 @@ from our generator. Helper functions live in helpers.py."""
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 from helpers import write_organisers_layout, write_someone_elses_set
 from hypothesis import settings
+
+
+def _share_the_cores_among_xdist_workers() -> None:
+    """Each pytest-xdist worker computes on its share of the cores (cores // workers, at least 1). Left alone, torch
+    and OpenMP in every worker use every core: ``-n auto`` then runs more busy threads than cores, and OpenMP's
+    threads spin while they wait for one another, which costs CPU time the other worker needed. Set before torch is
+    imported, so that its thread pool starts at that size; a command a test runs inherits it (`helpers.run` runs
+    commands on one thread anyway)."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if workers < 2:
+        return
+    share = str(max(1, (os.cpu_count() or 1) // workers))
+    os.environ.setdefault("OMP_NUM_THREADS", share)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
+_share_the_cores_among_xdist_workers()
 
 # Property tests: random examples while developing, a fixed (derandomised) set in CI so that a run is repeatable.
 settings.register_profile("pico", max_examples=60, deadline=None, derandomize=os.environ.get("CI") == "true")
