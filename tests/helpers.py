@@ -22,9 +22,10 @@ from pico_dist.tracking.server import free_port  # noqa: F401 - the tests' ports
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
-#: The pytest-xdist group of the tests that start a Ray sweep or cluster: one worker runs them in turn. The on-prem
-#: and two-node tests take fixed ports (sshd on 22, `ray start --head` on Ray's default ports), and a smoke grid's
-#: checkpoints take a few GB of disk (six trials, each its own `last.pt`/`best.pt` and Tune's copy of them).
+#: The pytest-xdist group that one worker runs in turn: the Ray tests that take fixed ports (the on-prem cluster's
+#: sshd on 22, `ray start --head` on Ray's default ports) and those that run a smoke grid (`sweeps/ablation.py
+#: --smoke` and the driver-kill grid), whose checkpoints take a few GB of disk each (every trial's `last.pt` and
+#: `best.pt`, and Tune's copy of them). The smaller sweep tests run beside them.
 RAY_GROUP = "ray"
 
 #: The files of an ablation report (`pico_dist.sweep.report.write_report`), as an uninterrupted sweep writes them.

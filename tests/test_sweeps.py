@@ -137,7 +137,6 @@ def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group(RAY_GROUP)
 def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp_path, mlflow_uri) -> None:
     """TPE through Tune with ASHA, one trial at a time: every trial runs (a stopped one frees its CPU for the next),
     and the best weights come out as a config file that train.py loads."""
@@ -158,7 +157,6 @@ def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group(RAY_GROUP)
 def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> None:
     """Trials of 2 Ray Train workers (gloo on the CPU) that Tune stops after their first epoch: the next trial
     still starts, so the stopped trial's workers were released."""
@@ -275,7 +273,6 @@ def _wait_for(predicate, timeout_s: float, what: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group(RAY_GROUP)
 def test_a_killed_trial_resumes_from_its_checkpoint_and_a_nan_trial_fails_for_good(synth_root, tmp_path) -> None:
     """SIGKILL a trial's process after its first epoch: Tune retries it (FailureConfig) and it resumes from its last
     checkpoint, not from epoch 0. A trial whose loss turns NaN is recorded as failed with its error; the sweep
