@@ -4,7 +4,6 @@ from our generator. Helper functions live in helpers.py."""
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,16 +14,12 @@ from hypothesis import settings
 def _share_the_cores_among_xdist_workers() -> None:
     """Each pytest-xdist worker computes on its share of the cores (cores // workers, at least 1). Left alone, torch
     and OpenMP in every worker use every core: ``-n auto`` then runs more busy threads than cores, and OpenMP's
-    threads spin while they wait for one another, which costs CPU time the other worker needed. Set before torch is
-    imported, so that its thread pool starts at that size; a command a test runs inherits it (`helpers.run` runs
-    commands on one thread anyway)."""
+    threads spin while they wait for one another, which costs CPU time the other worker needed. Set here, before
+    any test module imports torch, so that its thread pool starts at that size (tested); a command a test runs
+    inherits it (`helpers.run` runs commands on one thread anyway)."""
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
-    if workers < 2:
-        return
-    share = str(max(1, (os.cpu_count() or 1) // workers))
-    os.environ.setdefault("OMP_NUM_THREADS", share)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+    if workers >= 2:
+        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
 
 
 _share_the_cores_among_xdist_workers()

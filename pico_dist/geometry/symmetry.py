@@ -133,10 +133,13 @@ def _query_points(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
-def _knn(tree: cKDTree, x: np.ndarray, k: int, workers: int | None = -1) -> tuple[np.ndarray, np.ndarray]:
+def _knn(
+    tree: cKDTree, x: np.ndarray, k: int, workers: int | None = -1, upper_mm: float = np.inf
+) -> tuple[np.ndarray, np.ndarray]:
     """``tree.query`` of the points x (M,3): (distances, indices), (M,) for k=1 else (M,k); as arrays, which scipy's
-    return type does not say (it covers a single point's scalars too). ``workers=None``: scipy's default, 1."""
-    d, j = tree.query(x, k=k, workers=workers)
+    return type does not say (it covers a single point's scalars too). ``workers=None``: scipy's default, 1.
+    ``upper_mm``: scipy's ``distance_upper_bound`` (a neighbour farther than it is not searched for: distance inf)."""
+    d, j = tree.query(x, k=k, workers=workers, distance_upper_bound=upper_mm)
     return np.asarray(d), np.asarray(j)
 
 
@@ -184,10 +187,9 @@ def nn_residual_mm(
     tree = tree or cKDTree(points - c)
     q = _query_points(points, n_query) - c
     moved = np.einsum("kab,nb->kna", rotations, q).reshape(-1, 3)
-    if cap_mm is None:
-        dist, _ = _knn(tree, moved, k=1)
-    else:
-        dist = np.minimum(np.asarray(tree.query(moved, k=1, workers=-1, distance_upper_bound=cap_mm)[0]), cap_mm)
+    dist, _ = _knn(tree, moved, k=1, upper_mm=np.inf if cap_mm is None else cap_mm)
+    if cap_mm is not None:
+        dist = np.minimum(dist, cap_mm)
     return dist.reshape(len(rotations), len(q)).mean(axis=1)
 
 
@@ -260,9 +262,9 @@ def self_similarity(
     least ``min_angle_deg`` about any axis through their centroid.
 
     A grid (``n_axes`` axes × angles every ``angle_step_deg``) scored on 512 points, with distances capped at
-    `SCREEN_CAP` of the points' bounding-box diagonal (a near-symmetry moves no point that far, so its score is
-    exact), then the ``n_refine`` best distinct candidates refined (Nelder-Mead) and scored on ``n_query`` points,
-    uncapped.
+    `SCREEN_CAP` of the points' bounding-box diagonal (a near-symmetry moves few points, if any, that far, so its
+    score barely changes), then the ``n_refine`` best distinct candidates refined (Nelder-Mead) and scored on
+    ``n_query`` points, uncapped.
     """
     points = _check_points(points)
     c = points.mean(axis=0)
