@@ -32,9 +32,8 @@ from _results import write_result
 from torch.utils.data import DataLoader, default_collate
 from tqdm.auto import tqdm
 
-from pico_dist.data.augment import AugmentConfig
-from pico_dist.data.dataset import DataConfig, PICODataset
-from pico_dist.data.frame_cache import FrameCacheConfig
+from pico_dist.data.config import AugmentConfig, DataConfig, FrameCacheConfig
+from pico_dist.data.dataset import PICODataset
 from pico_dist.data.photometric import photometric_generator, prepare_images
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.synth.generator import generate_dataset
@@ -148,7 +147,8 @@ def photometric_ms_per_batch(ds: PICODataset, device: torch.device, repeats: int
 def model_samples_per_s(ds: PICODataset, device: torch.device, steps: int) -> dict:
     """Training steps (forward, the `full` losses, backward, Adam) of ResNet-50 at 224 px, batch 8, on ``device``
     (bf16 autocast where the device has it)."""
-    from pico_dist.losses import LossConfig, compute_losses
+    from pico_dist.losses import LossConfig
+    from pico_dist.losses.total import compute_losses
     from pico_dist.models import PICO
 
     items = default_collate([ds[i] for i in range(BATCH)])

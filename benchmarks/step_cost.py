@@ -26,9 +26,11 @@ import torch
 from _results import write_result
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import DataConfig, PICODataset
+from pico_dist.data.config import DataConfig
+from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.losses import PRESETS, LossConfig, compute_losses
+from pico_dist.losses import PRESETS, LossConfig
+from pico_dist.losses.total import compute_losses, loss_term
 from pico_dist.models import PICO, count_flops, count_parameters
 from pico_dist.synth.generator import generate_dataset
 
@@ -77,9 +79,9 @@ def bench_config(root: Path, cache: Path, encoder: str, size: int, steps: int, b
         out = model(batch["image"])
     model.train()
     full = LossConfig(preset="full")
-    hull_s = median_time(lambda: full.term("projection")(out, batch), steps)
+    hull_s = median_time(lambda: loss_term(full, "projection")(out, batch), steps)
     soft_out = {k: v.detach().requires_grad_(True) for k, v in out.items()}
-    soft_s = median_time(lambda: full.term("projection_soft")(soft_out, batch).mean().backward(), steps)
+    soft_s = median_time(lambda: loss_term(full, "projection_soft")(soft_out, batch).mean().backward(), steps)
     result.update(
         forward_full_s=full_fwd,
         forward_pose_only_s=pose_fwd,

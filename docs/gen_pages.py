@@ -57,7 +57,7 @@ class ConfigField:
 @dataclass(frozen=True)
 class ConfigSection:
     key: str  # "" for the root, else e.g. "data.augment"
-    path: str  # the dataclass, e.g. "pico_dist.data.augment.AugmentConfig"
+    path: str  # the dataclass, e.g. "pico_dist.data.config.AugmentConfig"
     doc: str | None
     fields: list[ConfigField]
 

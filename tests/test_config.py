@@ -17,9 +17,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from pico_dist.choices import FieldValueError, check_choices, field_type, field_types, literal_values
-from pico_dist.data.augment import AugmentConfig
-from pico_dist.data.crop import CropConfig
-from pico_dist.data.dataset import DataConfig
+from pico_dist.data.config import AugmentConfig, CropConfig, DataConfig
 from pico_dist.losses import PRESETS
 from pico_dist.models.encoder import ENCODERS
 from pico_dist.train.config import (
@@ -91,10 +89,15 @@ def test_round_trip(path: Path, tmp_path) -> None:
 def test_sections_are_the_codes_own_dataclasses() -> None:
     cfg = load_config(CONFIGS / "smoke.yaml")
     assert isinstance(cfg.data, CropConfig)  # the crop fields sit directly in data
-    assert type(cfg.data).__module__ == "pico_dist.data.dataset"
-    assert type(cfg.data.augment).__module__ == "pico_dist.data.augment"
-    assert type(cfg.data.pseudo_depth).__module__ == "pico_dist.data.pseudo_depth"
-    assert type(cfg.loss).__module__ == "pico_dist.losses.config"
+    from pico_dist.data import augment, dataset, pseudo_depth
+    from pico_dist.losses import total
+
+    # defined once (the torch-free config modules), and the very classes the code that reads them takes
+    assert type(cfg.data).__module__ == "pico_dist.data.config" and dataset.DataConfig is type(cfg.data)
+    assert augment.AugmentConfig is type(cfg.data.augment) and pseudo_depth.PseudoDepthConfig is type(
+        cfg.data.pseudo_depth
+    )
+    assert type(cfg.loss).__module__ == "pico_dist.losses.config" and total.LossConfig is type(cfg.loss)
 
 
 def test_overrides_and_resolved_loss_weights() -> None:

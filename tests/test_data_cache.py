@@ -17,7 +17,8 @@ from helpers import run, smoke_command
 from scipy.stats import ks_2samp
 from torchvision.transforms.v2 import functional as TF
 
-from pico_dist.data.augment import AugmentConfig, photometric, roll_about_optical_axis, roll_homography
+from pico_dist.data.augment import photometric, roll_about_optical_axis, roll_homography
+from pico_dist.data.config import AugmentConfig, FrameCacheConfig
 from pico_dist.data.crop import crop_depth, crop_mask, crop_rgb, mask_box
 from pico_dist.data.dataset import (
     DataConfig,
@@ -27,7 +28,7 @@ from pico_dist.data.dataset import (
     rolled_mask_box,
     warp_crops,
 )
-from pico_dist.data.frame_cache import FrameCacheConfig, region_from_frame
+from pico_dist.data.frame_cache import region_from_frame
 from pico_dist.data.photometric import (
     adjust_brightness,
     adjust_contrast,

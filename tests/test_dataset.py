@@ -10,9 +10,10 @@ import torch
 from helpers import projected_pixels
 from torch.utils.data import DataLoader
 
-from pico_dist.data.augment import AugmentConfig, roll_about_optical_axis
+from pico_dist.data.augment import roll_about_optical_axis
+from pico_dist.data.config import AugmentConfig, DataConfig
 from pico_dist.data.crop import EmptyMaskError, crop_mask, crop_rgb, mask_box, square_box
-from pico_dist.data.dataset import DataConfig, PICODataset, train_val_split
+from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry import compose_pose, decode_pose, geodesic_angle, project, transform_points
 

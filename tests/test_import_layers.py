@@ -225,3 +225,27 @@ def test_reports_import_no_torch_cv2_shapely_or_matplotlib() -> None:
     code = f"import sys, pico_dist.reports; print(','.join(m for m in {NOT_IMPORTED_BY_REPORTS!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.strip()
     assert out == "", f"import pico_dist.reports imported {out}"
+
+
+#: What loading a job config must not import: a config error is reported in a fraction of a second, before
+#: ``train.py`` (or a sweep, or ``pico-dist``) loads the training stack.
+NOT_IMPORTED_BY_THE_CONFIG = ("torch", "torchvision", "cv2", "shapely", "pico_dist.models", "pico_dist.train.loop")
+
+
+def test_a_job_config_loads_and_fails_without_torch(tmp_path: Path) -> None:
+    """In a fresh interpreter: every config of the repository loads, and a bad one raises its `ConfigError`, with
+    none of `NOT_IMPORTED_BY_THE_CONFIG` imported."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("data: {image_size: 33}\n")
+    configs = sorted(str(p) for p in (PACKAGE.parent / "configs").glob("*.yaml"))
+    code = (
+        "import sys\n"
+        "from pico_dist.train.config import ConfigError, load_config\n"
+        f"for path in {configs!r}: load_config(path)\n"
+        f"try: load_config({str(bad)!r})\n"
+        "except ConfigError as e: print('refused:', e)\n"
+        f"print(','.join(m for m in {NOT_IMPORTED_BY_THE_CONFIG!r} if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.splitlines()
+    assert len(configs) >= 5 and out[0].startswith("refused: data.image_size: must be a multiple of 32"), out
+    assert out[1] == "", f"loading a job config imported {out[1]}"

@@ -10,9 +10,11 @@ import torch
 from helpers import rot_z
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import DataConfig, PICODataset
+from pico_dist.data.config import DataConfig
+from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
-from pico_dist.losses import PRESETS, REGISTRY, LossConfig, LossPreset, NonFiniteLossError, compute_losses, terms
+from pico_dist.losses import DECODER_TERMS, PRESETS, TERMS, LossConfig, LossPreset, terms
+from pico_dist.losses.total import REGISTRY, NonFiniteLossError, compute_losses, loss_term
 from pico_dist.models import PICO
 
 S = 64
@@ -162,6 +164,17 @@ def test_weights_override_the_preset() -> None:
     assert cfg.resolved_weights == {"rotation": 1.0, "translation_xy": 1.0, "translation_z": 0.0, "seg": 2.0}
     assert cfg.active == {"rotation": 1.0, "translation_xy": 1.0, "seg": 2.0} and cfg.needs_decoder
     assert LossConfig().resolved_weights == PRESETS["full"]
+
+
+def test_the_config_names_exactly_the_terms_the_registry_computes() -> None:
+    """`TERMS` (the torch-free config's list, which validates ``loss.weights``) and `REGISTRY` agree; a term's
+    options from the config are bound to its function."""
+    assert tuple(REGISTRY) == TERMS and DECODER_TERMS <= set(TERMS)
+    with pytest.raises(ValueError, match=r"unknown loss term\(s\) \['segg'\]"):
+        LossConfig(weights={"segg": 1.0})
+    term = loss_term(LossConfig(depth_si_lambda=0.25), "depth")
+    assert term.func is terms.loss_depth and term.keywords == {"si_lambda": 0.25}
+    assert loss_term(LossConfig(), "rotation").keywords == {}
 
 
 def test_compute_losses_returns_total_and_terms_and_rejects_nan(batch) -> None:

@@ -13,7 +13,8 @@ import torch
 from helpers import ROOT, accelerate_with_config, free_port
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import DataConfig, PICODataset
+from pico_dist.data.config import DataConfig
+from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.models import PICO
 

@@ -9,7 +9,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pico_dist.data.augment import AugmentConfig, occlude, occluder_mask
+from pico_dist.data.augment import occlude, occluder_mask
+from pico_dist.data.config import AugmentConfig
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.train.config import load_config

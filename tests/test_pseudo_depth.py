@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from pico_dist.constants import official_K
-from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthConfig, pseudo_depth, splat_min_depth
+from pico_dist.data.config import PseudoDepthConfig
+from pico_dist.data.pseudo_depth import PseudoDepthCache, pseudo_depth, splat_min_depth
 
 K = official_K("LND")
 

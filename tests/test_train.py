@@ -16,7 +16,8 @@ import torch
 from helpers import ROOT, accelerate_launch, run, smoke_command
 from torch.utils.data import DataLoader
 
-from pico_dist.data.dataset import DataConfig, PICODataset
+from pico_dist.data.config import DataConfig
+from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.models import PICO
 from pico_dist.train.checkpoint import load_checkpoint

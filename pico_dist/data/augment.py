@@ -14,65 +14,12 @@ No flips: a mirrored image is not a rigid motion of the tool.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 import torch
 from torchvision.transforms import v2
 
-from pico_dist.choices import FieldValueError
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """The config section ``data.augment`` (training only). All off by default (the paper trains without
-    augmentation); the colour-jitter, noise and blur settings apply when ``photometric`` is on."""
-
-    photometric: bool = False
-    """Colour jitter, noise and blur on training crops (the settings below)."""
-    brightness: float = 0.3
-    """Colour jitter: max relative change of brightness."""
-    contrast: float = 0.3
-    """Colour jitter: max relative change of contrast."""
-    saturation: float = 0.3
-    """Colour jitter: max relative change of saturation."""
-    hue: float = 0.03
-    """Colour jitter: max shift of hue, as a fraction of the hue circle."""
-    noise_std: float = 0.02
-    """Gaussian pixel noise, standard deviation as a fraction of the 0..255 range."""
-    blur_probability: float = 0.2
-    """Chance that a crop is blurred."""
-    box_shift: float = 0.0
-    """Max shift of the crop box, as a fraction of its size (a detector's box error)."""
-    box_scale: float = 0.0
-    """Max relative change of the crop box's size."""
-    roll_deg: float = 0.0
-    """Max roll of the camera about its optical axis, degrees (the pose target turns with it)."""
-    occlusion_probability: float = 0.0
-    """Chance that a training crop gets a synthetic occluder (`occlude`), in [0, 1]."""
-    occlusion_min: float = 0.2
-    """Least share of the instrument's crop pixels an occluder hides."""
-    occlusion_max: float = 0.6
-    """Largest share it hides (the share is uniform in [min, max]); below 1."""
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.occlusion_probability <= 1.0:
-            raise FieldValueError("occlusion_probability", f"{self.occlusion_probability} is not in [0, 1]")
-        if not 0.0 < self.occlusion_min <= self.occlusion_max < 1.0:
-            raise FieldValueError(
-                "occlusion_min/max", f"need 0 < min <= max < 1, got {self.occlusion_min}, {self.occlusion_max}"
-            )
-
-    @property
-    def any(self) -> bool:
-        return (
-            self.photometric
-            or self.box_shift > 0
-            or self.box_scale > 0
-            or self.roll_deg > 0
-            or self.occlusion_probability > 0
-        )
+from pico_dist.data.config import AugmentConfig
 
 
 def roll_about_optical_axis(

@@ -7,7 +7,6 @@ frame is padded with zeros, never shifted, so that the crop K stays exact.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -16,33 +15,6 @@ from pico_dist.geometry.camera import crop_affine
 
 #: A box source maps (rgb (H,W,3), mask (H,W) bool) of one frame to a crop box (4,) pixel edges.
 BoxSource = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class CropConfig:
-    """How a frame becomes the network's input; its fields sit directly in the config's ``data`` section
-    (`pico_dist.data.dataset.DataConfig` extends it). image_size: side S of the network input px; margin_px: added
-    to each side of the mask box; square: square crops (off in the paper); scale_invariant_z: z target divided by
-    the resize ratio; allocentric: the rotation target is relative to the viewing ray through the crop centre (off in
-    the paper: the camera rotation), see `pico_dist.geometry.pose_encoding`."""
-
-    image_size: int = 224
-    """Side S of the square network input, px; a multiple of 32 (the encoder's stride). The paper: 224."""
-    margin_px: float = 30.0
-    """Added to each side of the crop box, px (frame pixels), before the resize to image_size."""
-    square: bool = False
-    """Square the box about its centre before cropping (off in the paper: the box's aspect is kept and the crop
-    stretched)."""
-    scale_invariant_z: bool = False
-    """Divide the z target by the crop's resize ratio, so that it does not depend on the box size (off in the
-    paper)."""
-    allocentric: bool = False
-    """Rotation target relative to the viewing ray through the crop centre (off in the paper: the camera-frame
-    rotation); see `pico_dist.geometry.pose_encoding`."""
-
-    def mask_box_source(self) -> BoxSource:
-        """The ground-truth mask box + ``margin_px`` (squared when ``square``)."""
-        return mask_box_source(self.margin_px, self.square)
 
 
 class EmptyMaskError(ValueError):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -22,11 +21,10 @@ import torch
 from scipy.spatial.transform import Rotation
 from torch.utils.data import Dataset
 
-from pico_dist.choices import FieldValueError
-from pico_dist.data.augment import AugmentConfig, jitter_box, occlude, roll_homography
+from pico_dist.data.augment import jitter_box, occlude, roll_homography
+from pico_dist.data.config import AugmentConfig, DataConfig
 from pico_dist.data.crop import (
     BoxSource,
-    CropConfig,
     EmptyMaskError,
     box_with_margin,
     crop_resize,
@@ -35,7 +33,6 @@ from pico_dist.data.crop import (
 )
 from pico_dist.data.frame_cache import (
     FrameCache,
-    FrameCacheConfig,
     FrameCanvas,
     FrameRegion,
     covers,
@@ -46,7 +43,7 @@ from pico_dist.data.frame_cache import (
     region_from_frame,
 )
 from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
-from pico_dist.data.pseudo_depth import PseudoDepthCache, PseudoDepthConfig, _digest
+from pico_dist.data.pseudo_depth import PseudoDepthCache, _digest
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.camera import crop_affine, crop_K
 from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation, ray_rotation
@@ -55,57 +52,6 @@ from pico_dist.geometry.pose_encoding import crop_decoding, encode_translation, 
 def default_cache_dir() -> Path:
     """$PICO_CACHE_DIR, else ~/.cache/pico_dist (keys are content hashes, so one cache serves every root)."""
     return Path(os.environ.get("PICO_CACHE_DIR", Path.home() / ".cache" / "pico_dist")) / "pseudo_depth"
-
-
-@dataclass(frozen=True)
-class DataConfig(CropConfig):
-    """The config section ``data``: which frames (root, tool, split, validation share, frame cap), how an item is
-    built (the crop fields of `CropConfig`, ``augment``, ``pseudo_depth``, the model-point sample) and how it is
-    loaded (workers, pseudo-depth cache). `PICODataset` reads the item-building fields; the rest is the loop's."""
-
-    root: str = "data/demo"
-    """A data set root in the SurgRIPE layout (`<root>/<tool>/<split>/...`)."""
-    tool: str = "LND"
-    """The instrument to train and test on: LND or MBF in SurgRIPE."""
-    train_split: str = "TRAIN"
-    """The split trained on; its frames are divided into training and validation by val_fraction."""
-    val_fraction: float = 0.1
-    """Share of train_split held out for validation, in [0, 1); the paper's 90:10 split is 0.1."""
-    split_seed: int = 0
-    """Seed of the training/validation split."""
-    max_frames: int | None = None
-    """Use only the first N frames of train_split (smoke runs); null: every frame."""
-    n_model_points: int = 1024
-    """Model points sampled per item (mm, model frame) for ADD and the points and projection terms."""
-    model_points_seed: int = 0
-    """Seed of that model-point sample."""
-    num_workers: int = 2
-    """DataLoader worker processes per training process; 0 loads in the main process."""
-    cache_dir: str | None = None
-    """Where pseudo-depth maps and decoded frame regions are cached; null: $PICO_CACHE_DIR, else
-    ~/.cache/pico_dist (keys are content hashes, so one cache serves every root)."""
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    """Training-time augmentation (`data.augment.*`); never applied to validation or test frames."""
-    pseudo_depth: PseudoDepthConfig = field(default_factory=PseudoDepthConfig)
-    """How the depth head's target is rendered from the model and the pose (`data.pseudo_depth.*`)."""
-    frame_cache: FrameCacheConfig = field(default_factory=FrameCacheConfig)
-    """The cache of decoded frame regions under `<cache_dir>/frames` (`data.frame_cache.*`)."""
-
-    def __post_init__(self) -> None:
-        if self.image_size <= 0:
-            raise FieldValueError("image_size", f"must be > 0, got {self.image_size}")
-        if self.image_size % 32:
-            raise FieldValueError(
-                "image_size", f"must be a multiple of 32 (the encoder's stride), got {self.image_size}"
-            )
-        if self.max_frames is not None and self.max_frames < 1:
-            raise FieldValueError("max_frames", f"must be >= 1 (or null: every TRAIN frame), got {self.max_frames}")
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise FieldValueError("val_fraction", f"must be in [0, 1), got {self.val_fraction}")
-        if self.num_workers < 0:
-            raise FieldValueError("num_workers", f"must be >= 0 (0: load in the main process), got {self.num_workers}")
-        if self.n_model_points <= 0:
-            raise FieldValueError("n_model_points", f"must be > 0, got {self.n_model_points}")
 
 
 def train_val_split(n: int, val_fraction: float = 0.1, seed: int = 0) -> tuple[list[int], list[int]]:
@@ -165,7 +111,7 @@ class PICODataset(Dataset):
         self.augment = config.augment if train else AugmentConfig()
         if box_source is not None and self.augment.roll_deg > 0:
             raise ValueError("data.augment.roll_deg: roll needs the mask box (a custom box source sees whole frames)")
-        self.box_source = box_source  # None: the mask box + margin (`CropConfig.mask_box_source`)
+        self.box_source = box_source  # None: the mask box + margin (`pico_dist.data.crop.mask_box_source`)
         self.with_depth = with_depth  # False: no pseudo-depth (evaluation needs none); ``depth`` is all zeros
         pts = split.model_points
         m = min(config.n_model_points, len(pts))

@@ -48,22 +48,6 @@ if TYPE_CHECKING:
 CACHE_VERSION = 1
 
 
-@dataclass(frozen=True)
-class FrameCacheConfig:
-    """The config section ``data.frame_cache``. enabled: read frames through the cache (built on first use);
-    context: the region around the mask kept per frame, as a multiple of ``D/2 + margin_px`` (D the diagonal of
-    the mask's tight box) beyond that half-size: the region is the square of half-side ``(1 + context)(D/2 +
-    margin_px)`` about the box centre, clipped to the frame. 1.0 covers square crops, box jitter with
-    ``1 + box_scale + 2 box_shift <= 1.46`` and roll up to 30° (without roll: ``<= 2``); a crop that needs more is
-    read from the files (slower, same result). Part of the key."""
-
-    enabled: bool = True
-    """Read frames through the cache of decoded regions (built on first use)."""
-    context: float = 1.0
-    """The region kept around the mask, as a multiple of D/2 + margin_px beyond that half-size (D the diagonal of
-    the mask's tight box); see the class docstring for what 1.0 covers."""
-
-
 # ---------------------------------------------------------------------------------------------- regions
 
 

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torchvision.transforms.v2.functional._color import _hsv_to_rgb, _rgb_to_hsv  # torchvision pinned (0.29.1)
 
-from pico_dist.data.augment import AugmentConfig
+from pico_dist.data.config import AugmentConfig
 from pico_dist.data.imagenet import IMAGENET_MEAN, IMAGENET_STD
 
 BLUR_SIGMA_PX = (0.5, 1.5)

@@ -9,31 +9,16 @@ the map does not grow into the background.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from pico_dist.data.config import PseudoDepthConfig
 from pico_dist.io import atomic_write
 
 CACHE_VERSION = 1
-
-
-@dataclass(frozen=True)
-class PseudoDepthConfig:
-    """The config section ``data.pseudo_depth``. n_points: model points sampled per map (None = all);
-    fill_iterations: neighbour-averaging passes; support_kernel_px: closing kernel that bounds where holes may be
-    filled; seed: point sampling seed. Every field is part of the cache key (by name and value)."""
-
-    n_points: int | None = None
-    """Model points splatted per map; null: every point of the model."""
-    fill_iterations: int = 8
-    """Neighbour-averaging passes that fill holes between splatted points."""
-    support_kernel_px: int = 7
-    """Side of the closing kernel that bounds where holes may be filled, px."""
-    seed: int = 0
-    """Seed of the point sample."""
 
 
 def splat_min_depth(points_cam: np.ndarray, K: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pico_dist.data.config import PseudoDepthConfig
 from pico_dist.data.model_symmetry import model_self_similarity, model_symmetry
-from pico_dist.data.pseudo_depth import PseudoDepthConfig, pseudo_depth
+from pico_dist.data.pseudo_depth import pseudo_depth
 from pico_dist.data.surgripe import DataError, SurgRIPESplit, read_depth
 from pico_dist.data.validate import find_splits
 

@@ -1,29 +1,19 @@
-"""Loss configuration: a set of weighted terms from the registry, and the presets of the paper's Table 2."""
+"""The config section ``loss``: a set of weighted terms, their options, and the presets of the paper's Table 2.
+
+No torch here (the terms are `pico_dist.losses.terms`, the weighted total `pico_dist.losses.total`), so that a job
+config loads, and a bad one fails, without the training stack.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Literal
 
-import torch
-from torch import Tensor
-
 from pico_dist.choices import FieldValueError, check_choices
-from pico_dist.losses import terms
 
-#: name -> term(out, batch, **options). "projection" is the paper's hull term; "projection_soft" the differentiable one.
-REGISTRY: dict[str, Callable[..., Tensor]] = {
-    "seg": terms.loss_seg,
-    "depth": terms.loss_depth,
-    "projection": terms.loss_projection,
-    "projection_soft": terms.loss_projection_soft,
-    "points": terms.loss_points,
-    "rotation": terms.loss_rotation,
-    "translation_xy": terms.loss_translation_xy,
-    "translation_z": terms.loss_translation_z,
-}
+#: The loss terms by name (`pico_dist.losses.total.REGISTRY` maps each to its function; tested equal).
+#: "projection" is the paper's hull term; "projection_soft" the differentiable one.
+TERMS = ("seg", "depth", "projection", "projection_soft", "points", "rotation", "translation_xy", "translation_z")
 
 #: Terms that read the decoder's outputs (seg logits or depth).
 DECODER_TERMS = frozenset({"seg", "depth", "projection", "projection_soft"})
@@ -42,10 +32,6 @@ PRESETS: dict[LossPreset, dict[str, float]] = {
     "full": {**_RT, "seg": 1.0, "depth": 1.0, "points": 1.0, "projection": 1.0},
     "full-soft": {**_RT, "seg": 1.0, "depth": 1.0, "points": 1.0, "projection_soft": 1.0},
 }
-
-
-class NonFiniteLossError(FloatingPointError):
-    """A loss term is NaN or infinite; the message names the terms."""
 
 
 @dataclass(frozen=True)
@@ -79,9 +65,9 @@ class LossConfig:
 
     def __post_init__(self) -> None:
         check_choices(self)
-        unknown = sorted(set(self.weights) - set(REGISTRY))
+        unknown = sorted(set(self.weights) - set(TERMS))
         if unknown:
-            raise FieldValueError("weights", f"unknown loss term(s) {unknown}; known: {sorted(REGISTRY)}")
+            raise FieldValueError("weights", f"unknown loss term(s) {unknown}; known: {sorted(TERMS)}")
         bad = {k: w for k, w in self.weights.items() if not (w >= 0)}
         if bad:
             raise FieldValueError("weights", f"loss weights must be >= 0, got {bad}")
@@ -99,7 +85,9 @@ class LossConfig:
     def needs_decoder(self) -> bool:
         return bool(DECODER_TERMS & set(self.active))
 
-    def term(self, name: str) -> Callable[[dict, dict], Tensor]:
+    def term_options(self, name: str) -> dict[str, object]:
+        """The keyword options of term ``name`` (`pico_dist.losses.total.loss_term` binds them); {} for a term
+        without any."""
         options: dict[str, dict[str, object]] = {
             "depth": {"si_lambda": self.depth_si_lambda},
             "projection": {
@@ -113,27 +101,4 @@ class LossConfig:
                 "soft_sigma_px": self.soft_sigma_px,
             },
         }
-        return partial(REGISTRY[name], **options.get(name, {}))
-
-
-def per_sample_losses(out: dict, batch: dict, config: LossConfig) -> dict[str, Tensor]:
-    """{term: unweighted per-sample loss (B,)} over the active terms (outputs cast to float32 first)."""
-    out = {k: v.float() for k, v in out.items()}
-    return {name: config.term(name)(out, batch) for name in config.active}
-
-
-def compute_losses(out: dict, batch: dict, config: LossConfig) -> tuple[Tensor, dict[str, Tensor]]:
-    """(weighted total, {term: unweighted batch mean}) over the active terms; raises NonFiniteLossError on NaN/inf."""
-    values = {name: v.mean() for name, v in per_sample_losses(out, batch, config).items()}
-    bad = [k for k, v in values.items() if not torch.isfinite(v.detach()).all()]
-    if bad:
-        raise NonFiniteLossError(
-            f"non-finite loss term(s): {', '.join(f'{k}={values[k].item()}' for k in bad)} (batch names: "
-            f"{list(batch.get('name', []))[:8]})"
-        )
-    weights = config.resolved_weights
-    weighted = [weights[k] * v for k, v in values.items()]
-    if not weighted:
-        raise ValueError("no active loss term: every weight is 0")
-    total = sum(weighted[1:], start=weighted[0])
-    return total, values
+        return options.get(name, {})

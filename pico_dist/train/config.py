@@ -2,7 +2,7 @@
 
 ``load_config("configs/paper.yaml", ["data.root=/data/SurgRIPE", "loss.preset=rt+seg"])`` returns a `JobConfig`.
 Its sections are the dataclasses the code itself takes, defined beside the code: ``data`` is
-`pico_dist.data.dataset.DataConfig` (with the crop fields of `CropConfig`, ``data.augment`` = `AugmentConfig`,
+`pico_dist.data.config.DataConfig` (with the crop fields of `CropConfig`, ``data.augment`` = `AugmentConfig`,
 ``data.pseudo_depth`` = `PseudoDepthConfig`), ``loss`` is `pico_dist.losses.LossConfig`; ``model``, ``train``,
 ``eval`` and ``tracking`` are defined here, ``train`` as one section per concept (``train.optimizer``,
 ``train.schedule``, ``train.precision``, ``train.early_stopping``, ``train.output``). Every leaf is a dotted key
@@ -32,7 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
 from pico_dist.choices import FieldValueError, check_choices, field_type, literal_values, not_one_of
-from pico_dist.data.dataset import DataConfig
+from pico_dist.data.config import DataConfig
 from pico_dist.losses import LossConfig
 
 #: The encoders of `pico_dist.models.encoder.ENCODERS` (tested).

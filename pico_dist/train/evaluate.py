@@ -24,7 +24,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
-from pico_dist.data.crop import BoxSource, mask_box
+from pico_dist.data.crop import BoxSource, mask_box, mask_box_source
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit, read_mask
 from pico_dist.geometry.pose_encoding import predicted_pose
@@ -55,7 +55,7 @@ def box_source_from_config(cfg: JobConfig) -> BoxSource:
     """The crop box source named by ``eval.box_source``: ``mask``, the ground-truth mask bbox + margin; ``detector``,
     the most confident box of the detector ``eval.detector`` + the same margin (squared as the crops are)."""
     if cfg.eval.box_source == "mask":
-        return cfg.data.mask_box_source()
+        return mask_box_source(cfg.data.margin_px, cfg.data.square)
     if cfg.eval.box_source == "detector":
         from pico_dist.detect.detector import detector_box_source, load_detector
 

@@ -34,7 +34,8 @@ from pico_dist.data.sampler import EpochShuffleSampler
 from pico_dist.data.surgripe import DataError, SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.io import atomic_link
-from pico_dist.losses import LossConfig, NonFiniteLossError, compute_losses, per_sample_losses
+from pico_dist.losses import LossConfig
+from pico_dist.losses.total import NonFiniteLossError, compute_losses, per_sample_losses
 from pico_dist.metrics import pose_metrics
 from pico_dist.models import PICO
 from pico_dist.tracking.client import Tracker
