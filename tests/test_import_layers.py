@@ -228,13 +228,15 @@ def test_reports_import_no_torch_cv2_shapely_or_matplotlib() -> None:
 
 
 #: What loading a job config must not import: a config error is reported in a fraction of a second, before
-#: ``train.py`` (or a sweep, or ``pico-dist``) loads the training stack.
+#: ``train.py`` (or a sweep, or ``pico-dist``) loads the training stack. The preflight reads the data set (OpenCV)
+#: but loads no torch.
 NOT_IMPORTED_BY_THE_CONFIG = ("torch", "torchvision", "cv2", "shapely", "pico_dist.models", "pico_dist.train.loop")
 
 
-def test_a_job_config_loads_and_fails_without_torch(tmp_path: Path) -> None:
-    """In a fresh interpreter: every config of the repository loads, and a bad one raises its `ConfigError`, with
-    none of `NOT_IMPORTED_BY_THE_CONFIG` imported."""
+def test_a_job_config_and_its_preflight_fail_without_torch(tmp_path: Path) -> None:
+    """In a fresh interpreter: every config of the repository loads, a bad one raises its `ConfigError`, and the
+    run's preflight (`pico_dist.train.preflight`) refuses a missing data folder, with none of
+    `NOT_IMPORTED_BY_THE_CONFIG` imported."""
     bad = tmp_path / "bad.yaml"
     bad.write_text("data: {image_size: 33}\n")
     configs = sorted(str(p) for p in (PACKAGE.parent / "configs").glob("*.yaml"))
@@ -244,8 +246,14 @@ def test_a_job_config_loads_and_fails_without_torch(tmp_path: Path) -> None:
         f"for path in {configs!r}: load_config(path)\n"
         f"try: load_config({str(bad)!r})\n"
         "except ConfigError as e: print('refused:', e)\n"
+        f"print(','.join(m for m in {NOT_IMPORTED_BY_THE_CONFIG!r} if m in sys.modules))\n"
+        "from pico_dist.train.preflight import preflight\n"
+        f"try: preflight(load_config({configs[0]!r}, ['data.root={tmp_path / 'nowhere'}', 'tracking.enabled=false']))\n"
+        "except Exception as e: print('refused:', e)\n"
         f"print(','.join(m for m in {NOT_IMPORTED_BY_THE_CONFIG!r} if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.splitlines()
     assert len(configs) >= 5 and out[0].startswith("refused: data.image_size: must be a multiple of 32"), out
     assert out[1] == "", f"loading a job config imported {out[1]}"
+    assert out[2].startswith(f"refused: {tmp_path / 'nowhere'}: data folder does not exist"), out
+    assert "torch" not in out[3].split(","), f"the preflight (which reads the data set) imported {out[3]}"

@@ -54,7 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def job() -> int:
         cfg = load_config(args.config or default_config_path(), args.overrides)
-        from pico_dist.train.loop import train  # after the config: a bad one fails without loading torch's stack
+        from pico_dist.train.preflight import preflight
+
+        preflight(cfg, args.overwrite)  # a bad config, data folder, split or tracking store fails before torch loads
+        from pico_dist.train.loop import train
 
         train(cfg, overwrite=args.overwrite)
         return 0

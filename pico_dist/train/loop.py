@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import time
 import warnings
 from collections import defaultdict
@@ -31,7 +30,7 @@ from pico_dist.data.dataset import PICODataset, train_val_split
 from pico_dist.data.digest import split_digest
 from pico_dist.data.photometric import photometric_generator, prepare_images
 from pico_dist.data.sampler import EpochShuffleSampler
-from pico_dist.data.surgripe import DataError, SurgRIPESplit
+from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.io import atomic_link
 from pico_dist.losses import LossConfig
@@ -42,11 +41,11 @@ from pico_dist.tracking.client import Tracker
 from pico_dist.tracking.facts import resolve_system_metrics, system_facts
 from pico_dist.tracking.outbox import OUTBOX_DIRNAME
 from pico_dist.tracking.run_names import run_name
-from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
 from pico_dist.train.model_state import check_model_state, load_model_state
+from pico_dist.train.preflight import clear_previous_run, preflight
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
 from pico_dist.train.wrapped import bare_model, model_state_dict
 
@@ -296,66 +295,6 @@ def checkpoint_payload(
     }
 
 
-#: What marks a folder as holding a training run: train.output.resume=none refuses to start another there.
-PREVIOUS_RUN_MARKERS = ("config.yaml", "checkpoints")
-#: What a run writes into train.output.dir (``--overwrite`` removes these, and only these, before a new run).
-RUN_OUTPUTS = ("checkpoints", "eval", "config.yaml", "history.json", "summary.json", "training_curves.png")
-
-
-def refuse_previous_run(cfg: JobConfig, overwrite: bool = False) -> list[Path]:
-    """The previous run's outputs in ``train.output.dir`` that a new run (``train.output.resume=none``) replaces; a
-    FileExistsError naming the folder when it holds a previous run (its ``config.yaml`` or ``checkpoints/``) and
-    ``overwrite`` is not set. ``train.output.resume=auto`` (a sweep trial, a restarted job) and a resume path write
-    into it as before; other files there (a detector, an export) are left alone."""
-    out = Path(cfg.train.output.dir)
-    if cfg.train.output.resume != "none" or not out.is_dir():
-        return []
-    found = [name for name in PREVIOUS_RUN_MARKERS if (out / name).exists()]
-    if found and not overwrite:
-        shown = ", ".join(f"{n}/" if (out / n).is_dir() else n for n in found)
-        raise FileExistsError(
-            f"{out}: holds a previous training run ({shown}); train.output.resume=auto continues it, another "
-            "train.output.dir starts a new one, --overwrite replaces it"
-        )
-    return [out / name for name in RUN_OUTPUTS if (out / name).exists()] if found else []
-
-
-def clear_previous_run(outputs: list[Path]) -> None:
-    """Remove what `refuse_previous_run` returned (main process, ``--overwrite``)."""
-    for path in outputs:
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        else:
-            path.unlink(missing_ok=True)
-
-
-def check_eval_splits(cfg: JobConfig) -> None:
-    """With ``eval.at_end``: every split of ``eval.splits`` must be a readable split of ``data.root`` before
-    training starts (a DataError naming the missing folder and the splits there), not an empty evaluation after it.
-    The TRAIN split is read first, so that a missing data folder reads as it always did."""
-    if not cfg.eval.at_end:
-        return
-    d = cfg.data
-    SurgRIPESplit(d.root, d.tool, d.train_split)
-    for name in cfg.eval.splits:
-        try:
-            SurgRIPESplit(d.root, d.tool, name)
-        except DataError as e:
-            raise DataError(f"{e}; eval.splits=[{', '.join(cfg.eval.splits)}]") from e
-
-
-def resume_path(cfg: JobConfig) -> Path | None:
-    r = cfg.train.output.resume
-    if r == "none":
-        return None
-    path = Path(cfg.train.output.dir) / "checkpoints" / "last.pt" if r == "auto" else Path(r)
-    if r == "auto" and not path.is_file():
-        return None  # nothing to resume yet: start fresh
-    if not path.is_file():
-        raise FileNotFoundError(f"train.output.resume={r}: checkpoint {path} does not exist")
-    return path
-
-
 # ---------------------------------------------------------------- the run
 
 
@@ -452,18 +391,14 @@ def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> No
 
 def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
     """Accelerator, data, model, optimiser, schedule, early stopping; the resumed state; the MLflow run."""
-    previous = refuse_previous_run(cfg, overwrite)  # before anything is written (every rank checks)
+    checked = preflight(cfg, overwrite)  # before anything is written (every rank checks, so none hangs)
+    previous, uri = checked.previous_outputs, checked.tracking_uri
     accelerator = build_accelerator(cfg, cfg.loss)
-    # Fail before any work if the tracking server is unreachable (every rank checks, so none hangs).
-    uri = resolve_tracking_uri(cfg.tracking.tracking_uri) if cfg.tracking.enabled else None
-    if uri is not None:
-        check_tracking_uri(uri, source=tracking_uri_source(cfg.tracking.tracking_uri, "tracking.tracking_uri"))
     if cfg.eval.at_end and cfg.eval.box_source == "detector" and cfg.eval.detector:
         from pico_dist.detect.detector import load_detector
 
         load_detector(cfg.eval.detector)  # a wrong eval.detector fails now, not after the epochs
-    check_eval_splits(cfg)  # a missing test split fails now, not after the epochs
-    resume = resume_path(cfg)
+    resume = checked.resume
     ckpt = None
     if resume is not None:
         ckpt = load_checkpoint(resume)  # a checkpoint of another encoder fails now, in one line
