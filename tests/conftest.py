@@ -4,6 +4,7 @@ from our generator. Helper functions live in helpers.py."""
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -100,11 +101,18 @@ def mlflow_postgres(postgres, tmp_path):
         yield server
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
-def mlflow_store(request, tmp_path):
-    """The same test on both stores: a real MLflow server on sqlite, then on PostgreSQL (yields it started)."""
+@pytest.fixture(scope="session")
+def shared_mlflow(postgres, tmp_path_factory):
+    """One real MLflow server on PostgreSQL for the session (of this xdist worker): the tests that only log runs and
+    read them back share it, each in an experiment of its own (`mlflow_experiment`), as a team's server holds
+    everyone's experiments. Tests that stop, kill or configure a server start their own (`mlflow_postgres`)."""
     from servers import mlflow_server
 
-    pg = request.getfixturevalue("postgres") if request.param == "postgresql" else None
-    with mlflow_server(tmp_path / "mlflow", request.param, pg) as server:
+    with mlflow_server(tmp_path_factory.mktemp("mlflow-shared"), "postgresql", postgres) as server:
         yield server
+
+
+@pytest.fixture
+def mlflow_experiment(request) -> str:
+    """An MLflow experiment name no other test uses: the test's own name."""
+    return "test-" + re.sub(r"[^A-Za-z0-9_.-]+", "-", request.node.name).strip("-")

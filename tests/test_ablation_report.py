@@ -376,11 +376,11 @@ def test_records_from_trials_read_the_trial_folders(tmp_path) -> None:
 
 
 @pytest.fixture
-def mlflow_uri(mlflow_postgres) -> str:
-    return mlflow_postgres.uri
+def mlflow_uri(shared_mlflow) -> str:
+    return shared_mlflow.uri
 
 
-def log_sweep(uri: str, sweep: Path, rows: list[dict]) -> str:
+def log_sweep(uri: str, sweep: Path, rows: list[dict], experiment: str = "pico-sweeps") -> str:
     """The sweep in MLflow as a real one leaves it: a parent run tagged sweep=true, one child run per trial with
     its params, test metrics, tag eval.box_source and results/frames_*.csv; a failed trial's run FAILED with its
     error tag. Returns the parent's id."""
@@ -388,7 +388,7 @@ def log_sweep(uri: str, sweep: Path, rows: list[dict]) -> str:
     from mlflow.entities import Metric, Param
 
     client = MlflowClient(uri)
-    exp = client.create_experiment("pico-sweeps")
+    exp = client.create_experiment(experiment)
     parent = client.create_run(exp, tags={"sweep": "true"}, run_name="ablation").info.run_id
     for row in rows:
         tags = {"mlflow.parentRunId": parent}
@@ -406,13 +406,13 @@ def log_sweep(uri: str, sweep: Path, rows: list[dict]) -> str:
     return parent
 
 
-def test_the_report_is_rebuilt_from_mlflow_alone(tmp_path, mlflow_uri) -> None:
+def test_the_report_is_rebuilt_from_mlflow_alone(tmp_path, mlflow_uri, mlflow_experiment) -> None:
     three = {"LND": {p: PAPER["LND"][p] for p in ("rt", "rt+seg", "rt+depth")}}  # 6 runs: the server is slow
     recs = make_records(three, n=12, seeds=(0, 1), own_noise=1.0)
     recs[2] = record(recs[2]["preset"], "LND", recs[2]["seed"], {}, "NonFiniteLossError: loss is nan", "ERROR")
     rows = write_sweep(tmp_path / "sweep", recs)
-    log_sweep(mlflow_uri, tmp_path / "sweep", rows)
-    rebuilt = records_from_mlflow(mlflow_uri, "pico-sweeps")  # the experiment's latest sweep parent
+    log_sweep(mlflow_uri, tmp_path / "sweep", rows, mlflow_experiment)
+    rebuilt = records_from_mlflow(mlflow_uri, mlflow_experiment)  # the experiment's latest sweep parent
     strip = lambda rs: sorted(({**r, "status": ""} for r in rs), key=lambda r: (r["preset"], r["seed"]))  # noqa: E731
     assert strip(rebuilt) == strip(recs)  # status: Tune's TERMINATED/ERROR vs MLflow's FINISHED/FAILED
     direct = write_report(records_from_trials(rows, tmp_path / "sweep"), tmp_path / "direct", draws=400)

@@ -85,9 +85,10 @@ def test_int8_accuracy_change_is_measured_on_test(exported_model) -> None:
 
 
 @pytest.fixture
-def tracking(mlflow_postgres) -> str:
-    """A real MLflow server on PostgreSQL (its model registry included), the store of docker/ and k8s/."""
-    return mlflow_postgres.uri
+def tracking(shared_mlflow) -> str:
+    """A real MLflow server on PostgreSQL (its model registry included), the store of docker/ and k8s/, shared by
+    the session's tests."""
+    return shared_mlflow.uri
 
 
 def _logged_run(client, exp_id: str, loss: float, checkpoint=None, parent: str | None = None) -> str:
@@ -102,17 +103,17 @@ def _logged_run(client, exp_id: str, loss: float, checkpoint=None, parent: str |
 
 @pytest.mark.slow
 def test_the_best_sweep_child_is_exported_logged_and_registered(
-    synth_root, random_checkpoint, trained_detector, tracking, tmp_path
+    synth_root, random_checkpoint, trained_detector, tracking, mlflow_experiment, tmp_path
 ) -> None:
     from mlflow import MlflowClient
 
     client = MlflowClient(tracking)
-    exp = client.create_experiment("sweep")
+    exp = client.create_experiment(mlflow_experiment)
     parent = _logged_run(client, exp, 0.9)
     best = _logged_run(client, exp, 0.3, random_checkpoint, parent)
     _logged_run(client, exp, 0.5, random_checkpoint, parent)
     _logged_run(client, exp, 0.1)  # better, but no checkpoint: passed over
-    chosen = best_run(tracking, "sweep", "val/loss", "min")
+    chosen = best_run(tracking, mlflow_experiment, "val/loss", "min")
     assert (chosen.run_id, chosen.value) == (best, 0.3)
     opts = ExportOptions(
         detector=str(trained_detector.path), int8=True, parity_frames=2, calibration_frames=4, threads=1

@@ -154,7 +154,7 @@ def plain_env(**extra: str) -> dict[str, str]:
 
 @pytest.mark.slow
 def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
-    synth_root, tmp_path, mlflow_postgres, ray_tmp
+    synth_root, tmp_path, shared_mlflow, mlflow_experiment, ray_tmp
 ) -> None:
     """SIGKILL the smoke grid's driver once about half its trials are done, clean up its orphans, run it again with
     --resume: every trial finishes once, no epoch is trained twice, one MLflow child run per trial under one parent,
@@ -162,10 +162,10 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     from mlflow import MlflowClient
     from mlflow.entities import ViewType
 
-    uri = mlflow_postgres.uri
+    uri = shared_mlflow.uri  # the session's server; the sweep logs to an experiment of its own
     out = tmp_path / "sweeps"
     sweep = out / "smoke-ablation"
-    cmd = sweep_cmd(synth_root, out, "--smoke", "--presets", *PRESETS)
+    cmd = sweep_cmd(synth_root, out, "--smoke", "--presets", *PRESETS, "--experiment", mlflow_experiment)
     env = plain_env(MLFLOW_TRACKING_URI=uri)
     started = time.perf_counter()
 
@@ -233,7 +233,7 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
 
     # ---- MLflow: one parent, one child per trial, nothing left RUNNING
     client = MlflowClient(uri)
-    exp = client.get_experiment_by_name("pico-sweeps")
+    exp = client.get_experiment_by_name(mlflow_experiment)
     everything = client.search_runs([exp.experiment_id], "", run_view_type=ViewType.ALL, max_results=1000)
     parents = [r for r in everything if r.data.tags.get("sweep") == "true"]
     assert [p.info.run_id for p in parents] == [state["parent_run_id"]], [p.info.run_id for p in parents]
@@ -270,7 +270,7 @@ def test_a_sweep_whose_driver_is_killed_mid_grid_resumes_to_the_same_report(
     assert shape and all({k for k in r["metrics"] if k.startswith(("test/", "test_mask/", "baseline/"))} == shape
                          for r in rows)  # fmt: skip
     rebuilt = tmp_path / "rebuilt"  # the report again, from MLflow alone: the same trials, metrics and frames
-    report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", "pico-sweeps"]
+    report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", mlflow_experiment]
     proc = subprocess.run(
         [*report_cmd, "--tracking-uri", uri, "--out", str(rebuilt)],
         cwd=tmp_path,

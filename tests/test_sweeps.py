@@ -36,9 +36,10 @@ def trial_dirs(sweep_dir: Path) -> list[Path]:
 
 
 @pytest.fixture
-def mlflow_uri(mlflow_postgres) -> str:
-    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/ (many trials write to it at once)."""
-    return mlflow_postgres.uri
+def mlflow_uri(shared_mlflow) -> str:
+    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/ (many trials write to it at once), shared
+    by the session's tests: each sweep logs to its own experiment (`mlflow_experiment`)."""
+    return shared_mlflow.uri
 
 
 # --------------------------------------------------------------------------------------------- unit
@@ -90,13 +91,16 @@ def test_loss_weight_space_and_objectives() -> None:
 
 @pytest.mark.slow
 @pytest.mark.xdist_group(RAY_GROUP)
-def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_path, mlflow_uri) -> None:
+def test_smoke_ablation_sweep_logs_a_parent_and_six_children(
+    synth_root, tmp_path, mlflow_uri, mlflow_experiment
+) -> None:
     """`python sweeps/ablation.py --smoke` (what CI runs): 6 presets x LND x 1 seed on a local 2-CPU Ray, through a
     real MLflow server; the report is written and logged to the parent run."""
     from mlflow import MlflowClient
 
     out = tmp_path / "sweeps"
-    run(sweep_cmd("ablation.py", synth_root, out, "--smoke", "--tracking-uri", mlflow_uri), tmp_path, env=SWEEP_ENV)
+    tracking = ("--tracking-uri", mlflow_uri, "--experiment", mlflow_experiment)
+    run(sweep_cmd("ablation.py", synth_root, out, "--smoke", *tracking), tmp_path, env=SWEEP_ENV)
     sweep = out / "smoke-ablation"
     rows = trials_of(sweep)
     assert len(rows) == 6 and all(r["status"] == "TERMINATED" and r["error"] is None for r in rows), rows
@@ -131,18 +135,21 @@ def test_smoke_ablation_sweep_logs_a_parent_and_six_children(synth_root, tmp_pat
     assert {"report/ablation.md", "report/ablation.csv", "report/ablation.png"} <= logged
 
     rebuilt = tmp_path / "rebuilt"  # the report again, from MLflow alone
-    report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", "pico-sweeps"]
+    report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", mlflow_experiment]
     run([*report_cmd, "--tracking-uri", mlflow_uri, "--out", str(rebuilt)], tmp_path, env=SWEEP_ENV)
     assert (rebuilt / "ablation.md").read_text() == md
 
 
 @pytest.mark.slow
-def test_smoke_loss_weight_search_writes_a_config_train_py_takes(synth_root, tmp_path, mlflow_uri) -> None:
+def test_smoke_loss_weight_search_writes_a_config_train_py_takes(
+    synth_root, tmp_path, mlflow_uri, mlflow_experiment
+) -> None:
     """TPE through Tune with ASHA, one trial at a time: every trial runs (a stopped one frees its CPU for the next),
     and the best weights come out as a config file that train.py loads."""
     out = tmp_path / "sweeps"
     cmd = sweep_cmd("loss_weights.py", synth_root, out, "--smoke", "--trials", "3", "--max-concurrent", "1")
-    run([*cmd, "--tracking-uri", mlflow_uri, "--grace-epochs", "1"], tmp_path, env=SWEEP_ENV)
+    tracking = ["--tracking-uri", mlflow_uri, "--experiment", mlflow_experiment]
+    run([*cmd, *tracking, "--grace-epochs", "1"], tmp_path, env=SWEEP_ENV)
     sweep = out / "smoke-loss-weights"
     rows = trials_of(sweep)
     assert len(rows) == 3 and all(r["error"] is None for r in rows)

@@ -17,9 +17,9 @@ from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri
 
 
 @pytest.fixture
-def mlflow_server(mlflow_postgres) -> str:
-    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/."""
-    return mlflow_postgres.uri
+def mlflow_server(shared_mlflow) -> str:
+    """A real MLflow server on PostgreSQL, the store of docker/ and k8s/, shared by the session's tests."""
+    return shared_mlflow.uri
 
 
 def test_default_uri_is_an_absolute_sqlite_file(tmp_path, monkeypatch) -> None:
@@ -55,14 +55,15 @@ def test_unreachable_server_fails_before_training(synth_root, tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_server) -> None:
+def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_server, mlflow_experiment) -> None:
     from mlflow.tracking import MlflowClient
 
     out = tmp_path / "run"
     server = {"MLFLOW_TRACKING_URI": mlflow_server}
-    run(smoke_command(synth_root, out, "tracking.enabled=true", "tracking.run_name=smoke-test"), tmp_path, env=server)
+    tracking = ("tracking.enabled=true", f"tracking.experiment={mlflow_experiment}")
+    run(smoke_command(synth_root, out, *tracking, "tracking.run_name=smoke-test"), tmp_path, env=server)
     client = MlflowClient(tracking_uri=mlflow_server)
-    exp = client.get_experiment_by_name("pico-smoke")
+    exp = client.get_experiment_by_name(mlflow_experiment)
     (mlrun,) = client.search_runs([exp.experiment_id], filter_string="attributes.run_name = 'smoke-test'")
     assert mlrun.info.status == "FINISHED"
     p = mlrun.data.params
@@ -88,7 +89,7 @@ def test_smoke_run_is_logged_to_a_real_server(synth_root, tmp_path, mlflow_serve
     assert "baseline: mean training pose" in Path(local).read_text()
 
     # Resuming for one more epoch continues the same MLflow run.
-    resume = ("tracking.enabled=true", "train.output.resume=auto", "train.epochs=3", "eval.at_end=false")
+    resume = (*tracking, "train.output.resume=auto", "train.epochs=3", "eval.at_end=false")
     run(smoke_command(synth_root, out, *resume), tmp_path, env=server)
     assert len(client.search_runs([exp.experiment_id])) == 1
     assert [m.step for m in client.get_metric_history(mlrun.info.run_id, "val/loss")] == [0, 1, 2]

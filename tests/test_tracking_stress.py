@@ -15,13 +15,13 @@ PROCESSES, STEPS, METRICS = 8, 200, 20
 
 
 @pytest.mark.slow
-def test_eight_runs_at_once_all_arrive_on_postgresql(mlflow_postgres) -> None:
+def test_eight_runs_at_once_all_arrive_on_postgresql(shared_mlflow, mlflow_experiment) -> None:
     from mlflow import MlflowClient
 
-    load = run_at_once(mlflow_postgres.uri, PROCESSES, STEPS, METRICS)
+    load = run_at_once(shared_mlflow.uri, PROCESSES, STEPS, METRICS, mlflow_experiment)
     failed = [e for run in load["runs"] for e in run["failed"]]
     assert failed == [], failed[:3]  # zero failed calls reached the caller
-    client = MlflowClient(mlflow_postgres.uri)
+    client = MlflowClient(shared_mlflow.uri)
     rows = 0
     for run in load["runs"]:
         got = client.get_run(run["run_id"])
