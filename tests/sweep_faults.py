@@ -2,7 +2,7 @@
 learning rate (1e30) overflows the weights so that its loss turns NaN. Run as a script so the test can kill a trial
 while the sweep goes on.
 
-    python tests/sweep_faults.py DATA OUT
+    python tests/sweep_faults.py DATA OUT TRACKING_URI EXPERIMENT
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def nan_for_rt_seg(spec) -> float:
     return 1e30 if spec.config["loss.preset"] == "rt+seg" else 1e-3
 
 
-def main(data: str, out: str) -> int:
+def main(data: str, out: str, tracking_uri: str, experiment: str) -> int:
     opts = SweepOptions(
         name="faults",
         config=str(ROOT / "configs" / "smoke.yaml"),
@@ -34,7 +34,8 @@ def main(data: str, out: str) -> int:
         gpus_per_trial=0.0,
         max_concurrent=1,
         max_failures=1,
-        tracking_uri=f"sqlite:///{Path(out).resolve() / 'mlflow.db'}",
+        tracking_uri=tracking_uri,
+        experiment=experiment,
     )
     space = {
         "loss.preset": tune.grid_search(["rt", "rt+seg"]),

@@ -164,7 +164,7 @@ def test_smoke_loss_weight_search_writes_a_config_train_py_takes(
 
 
 @pytest.mark.slow
-def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> None:
+def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path, mlflow_uri, mlflow_experiment) -> None:
     """Trials of 2 Ray Train workers (gloo on the CPU) that Tune stops after their first epoch: the next trial
     still starts, so the stopped trial's workers were released."""
     from pico_dist.sweep.driver import SweepOptions, run_sweep
@@ -179,7 +179,8 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> 
         gpus_per_trial=0.0,
         cpus_per_trial=0.5,
         max_concurrent=1,
-        tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
+        tracking_uri=mlflow_uri,
+        experiment=mlflow_experiment,
         stop={"training_iteration": 1},
     )
     space = ablation_space(["rt", "rt+seg"], ["LND"], [0])
@@ -195,7 +196,9 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path) -> 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group(RAY_GROUP)
-def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_path) -> None:
+def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(
+    synth_root, tmp_path, mlflow_uri, mlflow_experiment
+) -> None:
     """`ray start --head` plus a second `ray start --address` with its own resources, on localhost; the sweep joins
     it with --address and its trials run on both nodes."""
     port = free_port()
@@ -230,7 +233,8 @@ def test_trials_are_placed_on_both_nodes_of_a_two_node_cluster(synth_root, tmp_p
         out = tmp_path / "sweeps"
         args = ("train.epochs=1", "eval.at_end=false", "--address", f"127.0.0.1:{port}", "--presets", "rt", "rt+seg")
         cmd = sweep_cmd("ablation.py", synth_root, out, "--smoke", "--name", "two-nodes", *args)
-        run([*cmd, "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"], tmp_path, env={**SWEEP_ENV, **home})
+        tracking = ["--tracking-uri", mlflow_uri, "--experiment", mlflow_experiment]
+        run([*cmd, *tracking], tmp_path, env={**SWEEP_ENV, **home})
         nodes = {json.loads((d / "trial.json").read_text())["node_id"] for d in trial_dirs(out / "two-nodes")}
         assert len(nodes) == 2, nodes
     finally:
@@ -280,12 +284,21 @@ def _wait_for(predicate, timeout_s: float, what: str) -> None:
 
 
 @pytest.mark.slow
-def test_a_killed_trial_resumes_from_its_checkpoint_and_a_nan_trial_fails_for_good(synth_root, tmp_path) -> None:
+def test_a_killed_trial_resumes_from_its_checkpoint_and_a_nan_trial_fails_for_good(
+    synth_root, tmp_path, mlflow_uri, mlflow_experiment
+) -> None:
     """SIGKILL a trial's process after its first epoch: Tune retries it (FailureConfig) and it resumes from its last
     checkpoint, not from epoch 0. A trial whose loss turns NaN is recorded as failed with its error; the sweep
     goes on and the report marks the cell."""
     out = tmp_path / "sweeps"
-    cmd = [sys.executable, str(ROOT / "tests" / "sweep_faults.py"), str(synth_root), str(out)]
+    cmd = [
+        sys.executable,
+        str(ROOT / "tests" / "sweep_faults.py"),
+        str(synth_root),
+        str(out),
+        mlflow_uri,
+        mlflow_experiment,
+    ]
     log = open(tmp_path / "sweep.log", "w")  # noqa: SIM115
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **SWEEP_ENV})
     try:
