@@ -11,7 +11,6 @@ import cv2
 import numpy as np
 import pytest
 from helpers import ROOT, run, smoke_command, write_organisers_layout
-from servers import mlflow_server
 
 from pico_dist.data.digest import split_digest
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -28,11 +27,10 @@ from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due
 SMOKE = ROOT / "configs" / "smoke.yaml"
 
 
-@pytest.fixture(scope="module")
-def server(postgres, tmp_path_factory):
-    """One real MLflow server on PostgreSQL for the module."""
-    with mlflow_server(tmp_path_factory.mktemp("mlflow"), "postgresql", postgres) as s:
-        yield s.uri
+@pytest.fixture
+def server(shared_mlflow) -> str:
+    """The session's real MLflow server on PostgreSQL (each test here logs to experiments of its own)."""
+    return shared_mlflow.uri
 
 
 # --------------------------------------------------------------------------------------------- names
@@ -165,7 +163,7 @@ def test_the_grid_holds_a_tile_per_crop_with_both_poses_and_a_legend() -> None:
 
 
 @pytest.mark.slow
-def test_a_run_shows_what_it_is_on_a_real_server(synth_root, tmp_path, server) -> None:
+def test_a_run_shows_what_it_is_on_a_real_server(synth_root, tmp_path, server, mlflow_experiment) -> None:
     """A smoke run against a real `mlflow server`: its name and tags, the TRAIN and TEST splits as dataset inputs
     with their digests, the links it prints, a pose grid per epoch and system metrics."""
     from mlflow import MlflowClient
@@ -174,6 +172,7 @@ def test_a_run_shows_what_it_is_on_a_real_server(synth_root, tmp_path, server) -
     overrides = [
         "tracking.enabled=true",
         f"tracking.tracking_uri={server}",
+        f"tracking.experiment={mlflow_experiment}",
         "tracking.pose_images_every=1",
         "tracking.system_metrics=true",
         "tracking.system_metrics_interval_s=0.5",
@@ -181,7 +180,7 @@ def test_a_run_shows_what_it_is_on_a_real_server(synth_root, tmp_path, server) -
     ]
     proc = run(smoke_command(synth_root, out, *overrides), tmp_path)
     client = MlflowClient(server)
-    exp = client.get_experiment_by_name("pico-smoke")
+    exp = client.get_experiment_by_name(mlflow_experiment)
     assert exp.tags[EXPERIMENT_KIND_TAG] == ML_EXPERIMENT_KIND  # the UI opens on the runs table, not GenAI
     (mlrun,) = client.search_runs([exp.experiment_id], 'tags.preset = "full" and tags.encoder = "resnet18"')
     run_id = mlrun.info.run_id
@@ -275,7 +274,7 @@ def test_a_duplicate_key_answer_is_retried_and_other_errors_are_not() -> None:
     assert len(calls) == 1
 
 
-def test_trials_logging_one_split_at_the_same_moment_all_get_it(server) -> None:
+def test_trials_logging_one_split_at_the_same_moment_all_get_it(server, mlflow_experiment) -> None:
     """Eight runs log the same dataset (name, digest) at once through a real server, as a sweep's trials do at
     start-up: each run ends with the input, none with a duplicate-key error."""
     import threading
@@ -284,7 +283,7 @@ def test_trials_logging_one_split_at_the_same_moment_all_get_it(server) -> None:
     from mlflow.entities import Dataset, DatasetInput, InputTag
 
     client = MlflowClient(server)
-    exp = client.create_experiment("same-split-race")
+    exp = client.create_experiment(mlflow_experiment)
     runs = [client.create_run(exp).info.run_id for _ in range(8)]
     dataset = Dataset(name="LND/TRAIN", digest="0123456789", source_type="local", source='{"uri": "/data"}')
     barrier, errors = threading.Barrier(len(runs)), []
