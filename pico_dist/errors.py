@@ -5,7 +5,9 @@ traceback is shown only with ``--debug`` or ``PICO_DEBUG=1``. Under ``accelerate
 main process of each machine (``LOCAL_RANK`` 0) prints the line, so an error every rank hits is printed once;
 with debug, every rank prints its traceback. Every failing rank also writes the line to its torchrun error file
 (``TORCHELASTIC_ERROR_FILE``), so the launcher's failure summary names it as the root cause, even when the
-error is one rank's own or torchrun stopped the main process before it printed.
+error is one rank's own or torchrun stopped the main process before it printed. A non-main rank waits
+`NON_MAIN_GRACE_S` before it exits with its error, so that torchrun, which stops the job when the first rank exits,
+does not cut short the main process's line.
 
 Expected errors are those of bad input or environment: `OSError` (missing files, no network), `ValueError`
 (``DataError``, ``ConfigError``, ``CheckpointError`` and the library's argument checks) and `KeyError`. Anything
@@ -95,6 +97,12 @@ def record_for_launcher(line: str, callstack: str | None = None) -> None:
         pass
 
 
+#: Seconds a non-main rank waits before it exits with an expected error: an error every rank hits (a missing data
+#: folder, found in a second by ``train.py``'s preflight) is then printed by the main process, not cut short by
+#: torchrun stopping the job as soon as the first rank exits. A rank's own error ends the job this much later.
+NON_MAIN_GRACE_S = 10.0
+
+
 def run_reporting_errors(main: Callable[[], int], debug: bool, handlers: Sequence[ErrorHandler] = ()) -> int:
     """Run ``main()`` and return its exit code; an expected error becomes one line on stderr and a non-zero code.
 
@@ -113,5 +121,7 @@ def run_reporting_errors(main: Callable[[], int], debug: bool, handlers: Sequenc
                 if is_main_process():
                     print(line, file=sys.stderr, flush=True)
                 record_for_launcher(line, callstack)
+                if not is_main_process():
+                    time.sleep(NON_MAIN_GRACE_S)  # the main process prints an error every rank hits first
                 return code
         raise
