@@ -56,10 +56,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = load_config(args.config or default_config_path(), args.overrides)
         from pico_dist.train.preflight import preflight
 
-        preflight(cfg, args.overwrite)  # a bad config, data folder, split or tracking store fails before torch loads
+        checked = preflight(cfg, args.overwrite)  # a bad data folder, split or tracking store fails before torch loads
         from pico_dist.train.loop import train
 
-        train(cfg, overwrite=args.overwrite)
+        train(cfg, overwrite=args.overwrite, checked=checked)
         return 0
 
     return run_reporting_errors(job, debug_requested(args.debug), error_handlers())

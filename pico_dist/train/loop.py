@@ -45,7 +45,7 @@ from pico_dist.train.checkpoint import load_checkpoint, rng_state, save_checkpoi
 from pico_dist.train.config import JobConfig, flatten, save_config
 from pico_dist.train.early_stopping import EarlyStopping
 from pico_dist.train.model_state import check_model_state, load_model_state
-from pico_dist.train.preflight import clear_previous_run, preflight
+from pico_dist.train.preflight import Preflight, clear_previous_run, preflight
 from pico_dist.train.val_images import POSE_IMAGES_KEY, pose_images_due, validation_pose_grid
 from pico_dist.train.wrapped import bare_model, model_state_dict
 
@@ -337,13 +337,16 @@ class _Run:
     start_epoch: int = 0
 
 
-def train(cfg: JobConfig, on_epoch_end: EpochCallback | None = None, overwrite: bool = False) -> TrainResult:
+def train(
+    cfg: JobConfig, on_epoch_end: EpochCallback | None = None, overwrite: bool = False, checked: Preflight | None = None
+) -> TrainResult:
     """Train, checkpoint and early-stop as ``cfg`` says, then evaluate on the test splits (main process).
 
     ``on_epoch_end`` is called on every rank after each epoch (a sweep reports to Ray Tune from it). A new run
     (``train.output.resume=none``) into a ``train.output.dir`` holding a previous one fails unless ``overwrite``
-    (`refuse_previous_run`)."""
-    run = _setup(cfg, overwrite)
+    (`refuse_previous_run`). ``checked``: what this process's `preflight` of ``cfg`` found (``train.py`` runs it
+    before it loads torch), so that it is not run twice; None runs it here."""
+    run = _setup(cfg, overwrite, checked)
     try:
         _epochs(cfg, run, on_epoch_end)
     except BaseException as e:  # a NaN loss, a bad batch, an interrupt: the MLflow run says FAILED and why
@@ -389,9 +392,10 @@ def _epochs(cfg: JobConfig, run: _Run, on_epoch_end: EpochCallback | None) -> No
             break
 
 
-def _setup(cfg: JobConfig, overwrite: bool = False) -> _Run:
+def _setup(cfg: JobConfig, overwrite: bool = False, checked: Preflight | None = None) -> _Run:
     """Accelerator, data, model, optimiser, schedule, early stopping; the resumed state; the MLflow run."""
-    checked = preflight(cfg, overwrite)  # before anything is written (every rank checks, so none hangs)
+    if checked is None:  # before anything is written (every rank checks, so none hangs)
+        checked = preflight(cfg, overwrite)
     previous, uri = checked.previous_outputs, checked.tracking_uri
     accelerator = build_accelerator(cfg, cfg.loss)
     if cfg.eval.at_end and cfg.eval.box_source == "detector" and cfg.eval.detector:

@@ -2,8 +2,9 @@
 one line, and before anything is written: a new run into a folder holding a previous one, an unsupported or
 unreachable tracking store, a missing data folder or evaluation split, a resume checkpoint that does not exist.
 
-``train.py`` (`pico_dist.train.cli`) runs `preflight` before it imports the loop; `pico_dist.train.loop.train` runs
-it again (every rank, and a caller of the library), and uses what it found. What needs torch to check (a detector,
+``train.py`` (`pico_dist.train.cli`) runs `preflight` on every rank before it imports the loop and hands what it
+found to `pico_dist.train.loop.train`, which runs it itself when called without (a sweep trial, a caller of the
+library). What needs torch to check (a detector,
 the resume checkpoint's encoder, the encoder weights) fails in the loop's set-up, still before the first epoch.
 """
 
