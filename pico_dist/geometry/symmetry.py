@@ -248,6 +248,25 @@ def _refine_mean(
 
 #: The grid screen of `self_similarity` caps distances at this fraction of the bounding-box diagonal.
 SCREEN_CAP = 0.1
+#: The grid screen first scores every rotation on this many points, then the best `PRESCREEN_KEEP` of them (at
+#: least `PRESCREEN_MIN`) on 512. On the joints of both procedural tools and on the boxes of the tests, every
+#: rotation the refinement's candidates are drawn from ranked in the first 65 of the pre-screen (the 620 kept of
+#: 12,400), so the two-step screen picks the candidates the 512-point screen of the whole grid picks.
+PRESCREEN_POINTS = 128
+PRESCREEN_KEEP = 0.05
+PRESCREEN_MIN = 256
+
+
+def _grid_screen(points: np.ndarray, tree: cKDTree, R_grid: np.ndarray, cap_mm: float) -> np.ndarray:
+    """Scores (K,) mm that rank the grid R_grid (K,3,3): the capped mean residual on 512 points for the
+    `PRESCREEN_KEEP` best of a `PRESCREEN_POINTS`-point screen; the rest after them (their pre-screen value plus
+    ``cap_mm``, which no capped mean exceeds), in the pre-screen's order."""
+    pre = nn_residual_mm(points, R_grid, n_query=PRESCREEN_POINTS, tree=tree, cap_mm=cap_mm)
+    keep = min(len(R_grid), max(PRESCREEN_MIN, int(np.ceil(PRESCREEN_KEEP * len(R_grid)))))
+    kept = np.argpartition(pre, keep - 1)[:keep]
+    res = pre + cap_mm
+    res[kept] = nn_residual_mm(points, R_grid[kept], n_query=512, tree=tree, cap_mm=cap_mm)
+    return res
 
 
 def self_similarity(
@@ -261,17 +280,17 @@ def self_similarity(
     """The smallest mean nearest-neighbour residual (`nn_residual_mm`) of points (N,3) mm over rotations of at
     least ``min_angle_deg`` about any axis through their centroid.
 
-    A grid (``n_axes`` axes × angles every ``angle_step_deg``) scored on 512 points, with distances capped at
-    `SCREEN_CAP` of the points' bounding-box diagonal (a near-symmetry moves few points, if any, that far, so its
-    score barely changes), then the ``n_refine`` best distinct candidates refined (Nelder-Mead) and scored on
-    ``n_query`` points, uncapped.
+    A grid (``n_axes`` axes × angles every ``angle_step_deg``) scored with distances capped at `SCREEN_CAP` of the
+    points' bounding-box diagonal (a near-symmetry moves few points, if any, that far, so its score barely
+    changes): every rotation on `PRESCREEN_POINTS` points, the best `PRESCREEN_KEEP` again on 512; then the
+    ``n_refine`` best distinct candidates refined (Nelder-Mead) and scored on ``n_query`` points, uncapped.
     """
     points = _check_points(points)
     c = points.mean(axis=0)
     tree = cKDTree(points - c)
     R_grid = rotation_grid(min_angle_deg, n_axes, angle_step_deg)
     cap_mm = SCREEN_CAP * float(np.linalg.norm(np.ptp(points, axis=0)))
-    res = nn_residual_mm(points, R_grid, n_query=512, tree=tree, cap_mm=cap_mm)
+    res = _grid_screen(points, tree, R_grid, cap_mm)
     best_res, best_R = np.inf, np.eye(3)
     for i in _distinct_minima(R_grid, res, n_refine, 2 * angle_step_deg):
         r, R = _refine_mean(points, tree, R_grid[i], min_angle_deg, n_query)
