@@ -249,9 +249,8 @@ def _refine_mean(
 #: The grid screen of `self_similarity` caps distances at this fraction of the bounding-box diagonal.
 SCREEN_CAP = 0.1
 #: The grid screen first scores every rotation on this many points, then the best `PRESCREEN_KEEP` of them (at
-#: least `PRESCREEN_MIN`) on 512. On the joints of both procedural tools and on the boxes of the tests, every
-#: rotation the refinement's candidates are drawn from ranked in the first 65 of the pre-screen (the 620 kept of
-#: 12,400), so the two-step screen picks the candidates the 512-point screen of the whole grid picks.
+#: least `PRESCREEN_MIN`) on 512: the refinement gets the candidates a 512-point screen of the whole grid gives
+#: (tests/test_symmetry.py checks it), for about a quarter of its work.
 PRESCREEN_POINTS = 128
 PRESCREEN_KEEP = 0.05
 PRESCREEN_MIN = 256
