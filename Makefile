@@ -9,11 +9,16 @@ DEMO    ?= data/demo
 
 setup: $(STAMP)
 
+# After the packages, DeepSpeed's communication op for the CPU is built into ~/.cache/torch_extensions: DeepSpeed
+# otherwise compiles it (g++) in its first run on this machine, or from another folder's venv.
+
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.14.1 torchvision==0.29.1
 	$(BIN)/pip install --quiet -e ".[synth,deepspeed,dev]"
+	$(BIN)/python -c "from deepspeed.comm.torch import build_shm_op; build_shm_op()" || \
+	  echo "note: DeepSpeed's CPU communication op was not built now; DeepSpeed builds it in its first CPU run"
 	touch $(STAMP)
 
 # The main job on built-in synthetic data: data set -> checks -> crop detector (few epochs) -> training -> evaluation
