@@ -66,6 +66,13 @@ def _data_summary(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    if args.checkpoint:  # what needs no torch first: the checkpoint file and the splits are there
+        from pico_dist.data.surgripe import SurgRIPESplit
+        from pico_dist.train.checkpoint import checkpoint_file
+
+        checkpoint_file(args.checkpoint)
+        for name in args.splits:
+            SurgRIPESplit(args.data, args.tool, name)
     from pico_dist.train.evaluate import evaluate_checkpoint, evaluate_export
 
     if args.model:  # the exported folder on ONNX Runtime: what `pico-dist infer` and the organisers' harness run
@@ -113,6 +120,10 @@ def _print_run_links(configured_uri: str | None, run_id: str) -> None:
 
 
 def _train_detector(args: argparse.Namespace) -> int:
+    from pico_dist.data.surgripe import SurgRIPESplit
+
+    for name in ["TRAIN", *(args.splits or [])]:  # before torch: the splits it reads are there
+        SurgRIPESplit(args.data, args.tool, name)
     import torch
 
     from pico_dist.detect.detector import DetectorConfig
@@ -135,11 +146,18 @@ def _export(args: argparse.Namespace) -> int:
     from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 
     # A tracking URI it cannot use (exit 1) or a store that does not answer within 5 s, not minutes of MLflow's
-    # retries, or is not there (exit 3) is refused first; a folder it may not write, by the export itself before it
-    # loads anything (`pico_dist.export.pipeline.refuse_out`).
+    # retries, or is not there (exit 3) is refused first; with --checkpoint, a folder it may not write, before torch
+    # loads (`pico_dist.export.folder.refuse_out`, which the export checks again for a run's folder).
     if not args.checkpoint:
         uri = resolve_tracking_uri(args.tracking_uri)
         check_tracking_uri(uri, source=tracking_uri_source(args.tracking_uri, "--tracking-uri"), must_exist=True)
+    else:
+        from pico_dist.export.folder import refuse_out
+        from pico_dist.train.checkpoint import checkpoint_file
+
+        out = args.out or Path(args.checkpoint).resolve().parent.parent / "export"
+        refuse_out(out, args.overwrite, {"checkpoint": args.checkpoint, "detector": args.detector})
+        checkpoint_file(args.checkpoint)
 
     from pico_dist.export.pipeline import ExportOptions, export_checkpoint, export_run
     from pico_dist.export.runs import best_run, named_run
@@ -149,7 +167,6 @@ def _export(args: argparse.Namespace) -> int:
         args.model_name, args.alias,
     )  # fmt: skip
     if args.checkpoint:
-        out = args.out or Path(args.checkpoint).resolve().parent.parent / "export"
         report = export_checkpoint(args.checkpoint, out, opts, args.overwrite)
     else:
         chosen = named_run(uri, args.run_id) if args.run_id else best_run(uri, args.experiment, args.metric, args.mode)

@@ -73,13 +73,14 @@ def test_evaluate_missing_checkpoint(tmp_path) -> None:
 
 
 @pytest.mark.parametrize("kind", ["text", "tensor"])
-def test_evaluate_a_file_that_is_not_a_checkpoint(tmp_path, kind: str) -> None:
+def test_evaluate_a_file_that_is_not_a_checkpoint(synth_root, tmp_path, kind: str) -> None:
+    """On a data set with the splits (those are checked first, without torch), what the file holds is refused."""
     path = tmp_path / f"{kind}.pt"
     if kind == "text":
         path.write_text("these are not the weights you are looking for\n")
     else:
         torch.save(torch.randn(3, 3), path)
-    proc = run_failing([*PICO_DIST, "evaluate", "--checkpoint", str(path), "--data", str(tmp_path)], tmp_path)
+    proc = run_failing([*PICO_DIST, "evaluate", "--checkpoint", str(path), "--data", str(synth_root)], tmp_path)
     assert proc.returncode == 1
     line = error_line(proc)
     assert line.startswith(f"error: {path}: not a pico_dist checkpoint (") and line.endswith(")")

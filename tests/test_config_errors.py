@@ -191,7 +191,7 @@ CASES = [
         "evaluate on a device this machine does not have",
         lambda i, t: (
             [*PICO_DIST, "evaluate", "--checkpoint", str(i.checkpoint), "--data", str(i.data)]
-            + ["--device", DEVICE, "--out", str(t / "eval")]
+            + ["--splits", "TEST", "--device", DEVICE, "--out", str(t / "eval")]
         ),
         1,
         DEVICE_MESSAGE,

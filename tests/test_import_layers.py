@@ -257,3 +257,37 @@ def test_a_job_config_and_its_preflight_fail_without_torch(tmp_path: Path) -> No
     assert out[1] == "", f"loading a job config imported {out[1]}"
     assert out[2].startswith(f"refused: {tmp_path / 'nowhere'}: data folder does not exist"), out
     assert "torch" not in out[3].split(","), f"the preflight (which reads the data set) imported {out[3]}"
+
+
+def test_the_commands_refuse_what_needs_no_torch_without_loading_it(synth_root, tmp_path: Path) -> None:
+    """In a fresh interpreter, `pico-dist evaluate` with a missing checkpoint or split, `export --checkpoint` into a
+    folder it did not create and `train-detector` on a missing split each end with their one-line error before
+    torch is imported (each in well under a second, against the seconds torch's stack takes to load)."""
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"a file; what it holds is checked after torch loads")
+    (tmp_path / "theirs").mkdir()
+    (tmp_path / "theirs" / "notes.txt").write_text("not ours")
+    data = str(synth_root)
+    commands = [
+        ["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--data", data],
+        ["evaluate", "--checkpoint", str(ckpt), "--data", data, "--splits", "TEST", "NOPE"],
+        ["export", "--checkpoint", str(ckpt), "--out", str(tmp_path / "theirs")],
+        ["train-detector", "--data", data, "--out", str(tmp_path / "det"), "--splits", "NOPE"],
+    ]
+    code = (
+        "import sys\n"
+        "from pico_dist.cli import main\n"
+        f"for argv in {commands!r}:\n"
+        "    print('exit', main(argv), flush=True)\n"
+        "print('torch' in sys.modules)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert proc.stdout.splitlines() == ["exit 1"] * 4 + ["False"], (proc.stdout, proc.stderr[-2000:])
+    assert errors == [
+        f"error: {tmp_path / 'missing.pt'}: checkpoint does not exist",
+        f"error: {synth_root}/LND/NOPE: split folder does not exist (found: TEST, TEST_OCC, TRAIN)",
+        f"error: {tmp_path / 'theirs'}: exists and is not empty; pico-dist export writes only into a new or empty "
+        "folder (--overwrite replaces it)",
+        f"error: {synth_root}/LND/NOPE: split folder does not exist (found: TEST, TEST_OCC, TRAIN)",
+    ], proc.stderr[-2000:]

@@ -29,12 +29,10 @@ from pico_dist.export.quantize import Int8Report, calibration_crops, int8_accura
 from pico_dist.export.runs import ChosenRun, log_export, run_checkpoint, tagged_checkpoint
 from pico_dist.infer.session import ort_session
 from pico_dist.infer.spec import DetectorSpec, ModelSpec, write_spec
-from pico_dist.io import refuse_non_empty, staged_folder
+from pico_dist.export.folder import EXPORT, refuse_out
+from pico_dist.io import staged_folder
 from pico_dist.train.config import JobConfig
 from pico_dist.train.model_state import load_trained_model
-
-#: What the export is called in `refuse_non_empty`'s message.
-EXPORT = "pico-dist export"
 
 MODEL_POINTS = 2048  # model points kept for drawing the projected model
 
@@ -163,20 +161,6 @@ def run_int8(cfg: JobConfig, root: str, model_dir: Path, opts: ExportOptions, fp
     report = int8_accuracy(fp32_session, ort_session(int8_path, opts.threads), test, test.split, opts.progress)
     (model_dir / "int8.json").write_text(json.dumps(report.as_dict(), indent=2))
     return report
-
-
-def refuse_out(model_dir: str | Path, overwrite: bool, inputs: dict[str, str | Path | None] | None = None) -> Path:
-    """`refuse_non_empty` for the export's folder, and never a folder holding one of ``inputs`` (name -> path: the
-    checkpoint, the detector, the data), which ``overwrite`` would delete with it. Returns the folder."""
-    model_dir = refuse_non_empty(model_dir, EXPORT, overwrite)
-    here = model_dir.resolve()
-    for what, path in (inputs or {}).items():
-        if path is not None and Path(path).resolve().is_relative_to(here) and model_dir.is_dir():
-            raise FileExistsError(
-                f"{model_dir}: holds the {what} ({path}), which the export would replace with the folder; "
-                "export to another --out"
-            )
-    return model_dir
 
 
 def check_inputs(cfg: JobConfig, root: str, opts: ExportOptions) -> SurgRIPESplit:
