@@ -23,13 +23,13 @@ import torch
 
 from pico_dist.data.dataset import PICODataset
 from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.export.folder import EXPORT, refuse_out
 from pico_dist.export.onnx_graph import PoseGraph, export_onnx, export_pose
 from pico_dist.export.parity import ParityReport, check_parity
 from pico_dist.export.quantize import Int8Report, calibration_crops, int8_accuracy, quantize_pose
 from pico_dist.export.runs import ChosenRun, log_export, run_checkpoint, tagged_checkpoint
 from pico_dist.infer.session import ort_session
 from pico_dist.infer.spec import DetectorSpec, ModelSpec, write_spec
-from pico_dist.export.folder import EXPORT, refuse_out
 from pico_dist.io import staged_folder
 from pico_dist.train.config import JobConfig
 from pico_dist.train.model_state import load_trained_model
