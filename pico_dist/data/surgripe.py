@@ -456,3 +456,17 @@ class SurgRIPESplit:
 
     def __repr__(self) -> str:
         return f"SurgRIPESplit({str(self.root)!r}, {self.tool!r}, {self.split!r}, frames={len(self)})"
+
+
+def require_splits(
+    data_root: str | Path, tool: str, splits: list[str], train_split: str = "TRAIN", skip_missing: bool = False
+) -> tuple[SurgRIPESplit, list[SurgRIPESplit]]:
+    """(the TRAIN split, each of ``splits``): what an evaluation reads (the TRAIN split for the mean-pose
+    baseline), read before any model is loaded; a missing split is a DataError naming its folder and the splits
+    that are there (``skip_missing``: left out instead)."""
+    train = SurgRIPESplit(data_root, tool, train_split)
+    if skip_missing:
+        splits = [name for name in splits if (Path(data_root) / tool / name).is_dir()]
+    if not splits and not skip_missing:
+        raise ValueError("no splits to evaluate (e.g. --splits TEST TEST_OCC)")
+    return train, [SurgRIPESplit(data_root, tool, name) for name in splits]

@@ -243,13 +243,14 @@ def init_ray(address: str | None, num_cpus: int | None) -> bool:
 
 def trial_resources(opts: SweepOptions, workers_per_trial: int) -> dict[str, float]:
     """Resources of one trial's own process: the whole trial (1 worker), or just the driver of a TorchTrainer whose
-    workers ask for their own."""
-    import torch
+    workers ask for their own. GPUs as asked on a cluster joined by address (its GPU nodes may start later), else
+    only when the Ray this sweep runs on has a GPU (Ray's own count, not torch's: the driver loads no torch)."""
+    import ray
 
     if workers_per_trial > 1:
         return {"cpu": 0.5}
-    gpus = opts.gpus_per_trial if torch.cuda.is_available() or opts.address else 0.0
-    return {"cpu": opts.cpus_per_trial, "gpu": gpus}
+    has_gpu = bool(opts.address) or ray.cluster_resources().get("GPU", 0.0) > 0
+    return {"cpu": opts.cpus_per_trial, "gpu": opts.gpus_per_trial if has_gpu else 0.0}
 
 
 def _shutdown_ray() -> None:
@@ -267,6 +268,7 @@ def build_tuner(
 ):
     """A new Tuner, or the interrupted sweep's (``opts.resume``) restored from ``tune/`` with its finished trials."""
     from ray import tune
+    from ray.tune.logger import CSVLoggerCallback, JsonLoggerCallback
 
     trainable = tune.with_resources(
         tune.with_parameters(run_trial, spec=spec), trial_resources(opts, workers_per_trial)
@@ -292,8 +294,26 @@ def build_tuner(
             checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
             stop=opts.stop,
             verbose=1,
+            callbacks=[CSVLoggerCallback(), JsonLoggerCallback()],  # Tune's result files; see _no_tensorboard_logger
         ),
     )
+
+
+@contextmanager
+def _no_tensorboard_logger() -> Iterator[None]:
+    """Tune without its automatic loggers while the sweep runs (the build passes its CSV and JSON ones): the
+    TensorBoard logger that Tune adds when tensorboardX is installed (ray[tune] installs it) imports torch into
+    the driver, which otherwise needs none, for files nobody reads here (runs are compared in MLflow)."""
+    key = "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS"
+    before = os.environ.get(key)
+    os.environ[key] = "1"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = before
 
 
 def _tune_statuses(results) -> list[str | None]:
@@ -367,7 +387,8 @@ def run_sweep(
         spec = _trial_spec(opts, sweep_dir, sweep_id, uri, parent, workers_per_trial, spec_extra)
         status = "FAILED"
         try:
-            results = build_tuner(opts, spec, param_space, tune_config_kw or {}, workers_per_trial).fit()
+            with _no_tensorboard_logger():
+                results = build_tuner(opts, spec, param_space, tune_config_kw or {}, workers_per_trial).fit()
             result = _collect(sweep_dir, results, uri, parent, start, browse)
             if on_done is not None:
                 on_done(result)

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pico_dist.data.surgripe import SurgRIPESplit
+from pico_dist.data.surgripe import SurgRIPESplit, require_splits
 from pico_dist.sweep.space import overrides_of, trial_label
 from pico_dist.train.config import ConfigError, JobConfig, load_config
 
@@ -71,10 +71,8 @@ def trial_configs(
 
 def check_trial_data(configs: list[JobConfig]) -> None:
     """Each trial's data exists: its tool's TRAIN split and, when it evaluates at the end, every ``eval.splits``
-    split (`pico_dist.train.evaluate.require_splits`: a `DataError` naming the missing folder and what is there),
+    split (`pico_dist.data.surgripe.require_splits`: a `DataError` naming the missing folder and what is there),
     once for each distinct (root, tool, TRAIN split, evaluation splits) of the trials."""
-    from pico_dist.train.evaluate import require_splits
-
     needed = dict.fromkeys(  # in the trials' order
         (
             str(Path(c.data.root).resolve()),

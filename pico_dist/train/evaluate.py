@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 
 from pico_dist.data.crop import BoxSource, mask_box, mask_box_source
 from pico_dist.data.dataset import PICODataset
-from pico_dist.data.surgripe import SurgRIPESplit, read_mask
+from pico_dist.data.surgripe import SurgRIPESplit, read_mask, require_splits
 from pico_dist.geometry.pose_encoding import predicted_pose
 from pico_dist.geometry.rotations import project_to_so3
 from pico_dist.metrics import PoseMetrics, pose_metrics
@@ -121,19 +121,6 @@ def check_device(device: str | torch.device, what: str = "device") -> torch.devi
     elif d.type != "cpu":
         raise ValueError(f"{what} {device}: evaluation runs on cpu or cuda (cuda:<index>), not {d.type}")
     return d
-
-
-def require_splits(
-    data_root: str | Path, tool: str, splits: list[str], train_split: str = "TRAIN", skip_missing: bool = False
-) -> tuple[SurgRIPESplit, list[SurgRIPESplit]]:
-    """(the TRAIN split of the baseline, each of ``splits``), read before any model is loaded: a missing split is
-    a DataError naming its folder and the splits that are there (``skip_missing``: left out instead)."""
-    train = SurgRIPESplit(data_root, tool, train_split)
-    if skip_missing:
-        splits = [name for name in splits if (Path(data_root) / tool / name).is_dir()]
-    if not splits and not skip_missing:
-        raise ValueError("no splits to evaluate (e.g. --splits TEST TEST_OCC)")
-    return train, [SurgRIPESplit(data_root, tool, name) for name in splits]
 
 
 @torch.no_grad()

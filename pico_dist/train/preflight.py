@@ -14,7 +14,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pico_dist.data.surgripe import DataError, SurgRIPESplit
+from pico_dist.data.surgripe import DataError, SurgRIPESplit, require_splits
 from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 from pico_dist.train.config import JobConfig
 
@@ -80,11 +80,10 @@ def check_eval_splits(cfg: JobConfig) -> None:
         return
     d = cfg.data
     SurgRIPESplit(d.root, d.tool, d.train_split)
-    for name in cfg.eval.splits:
-        try:
-            SurgRIPESplit(d.root, d.tool, name)
-        except DataError as e:
-            raise DataError(f"{e}; eval.splits=[{', '.join(cfg.eval.splits)}]") from e
+    try:
+        require_splits(d.root, d.tool, list(cfg.eval.splits), d.train_split)
+    except DataError as e:
+        raise DataError(f"{e}; eval.splits=[{', '.join(cfg.eval.splits)}]") from e
 
 
 def resume_path(cfg: JobConfig) -> Path | None:
