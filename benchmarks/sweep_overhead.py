@@ -96,8 +96,8 @@ def main() -> None:
 
 
 def fixed_costs(work: Path) -> dict[str, float]:
-    """Seconds to a ready local Ray (as `init_ray` starts it: dashboard on) and to a ready fresh MLflow server, each
-    measured alone and stopped again."""
+    """Seconds to a ready local Ray (as `init_ray` starts it for the smoke grid's one-process trials: no dashboard)
+    and to a ready fresh MLflow server, each measured alone and stopped again."""
     import ray
 
     from pico_dist.sweep.driver import init_ray
@@ -107,7 +107,7 @@ def fixed_costs(work: Path) -> dict[str, float]:
     MlflowServer(work / "fixed", backend_store_uri=f"sqlite:///{work / 'fixed' / 'mlflow.db'}").start().stop()
     mlflow_s = time.perf_counter() - t
     t = time.perf_counter()
-    init_ray(None, 2)
+    init_ray(None, 2, dashboard=False)
     ray_s = time.perf_counter() - t
     ray.shutdown()
     time.sleep(5.0)  # let the stopped Ray's processes exit before the sweep starts its own

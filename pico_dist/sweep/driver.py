@@ -220,24 +220,33 @@ def find_parent_run(uri: str, experiment: str, sweep_id: str) -> str | None:
 # ---------------------------------------------------------------------------------------------- ray and tune
 
 
-def init_ray(address: str | None, num_cpus: int | None) -> bool:
-    """Join ``address`` (``auto``, ``host:port``, ``ray://…``; or $RAY_ADDRESS) or start a local Ray; True when this
-    call connected (the sweep then disconnects at its end, which stops a local Ray)."""
+def init_ray(address: str | None, num_cpus: int | None, dashboard: bool = True) -> bool:
+    """Join ``address`` (``auto``, ``host:port``, ``ray://…``; or $RAY_ADDRESS) or start a local Ray, with its
+    dashboard when ``dashboard`` (Ray Train V2 needs it: its placement-group cleaner frees a stopped trial's workers
+    through the dashboard's API); True when this call connected (the sweep then disconnects at its end, which stops a
+    local Ray)."""
     import ray
 
     address = address or os.environ.get("RAY_ADDRESS") or None
     if ray.is_initialized():
         return False
-    kw: dict[str, Any] = {"include_dashboard": True, "log_to_driver": True}
+    kw: dict[str, Any] = {"log_to_driver": True}
     if address is None:
         # Always a new Ray, never one that `ray start` left on this machine; its actors (Ray Train's placement-group
         # cleaner among them) find its API server by RAY_API_SERVER_ADDRESS, not by /tmp/ray/ray_current_cluster,
         # which may name another (or a dead) cluster.
         port = free_port()
         env = {"RAY_API_SERVER_ADDRESS": f"http://127.0.0.1:{port}"}
-        ray.init(address="local", num_cpus=num_cpus, dashboard_port=port, runtime_env={"env_vars": env}, **kw)
+        ray.init(
+            address="local",
+            num_cpus=num_cpus,
+            include_dashboard=dashboard,
+            dashboard_port=port,
+            runtime_env={"env_vars": env},
+            **kw,
+        )
     else:
-        ray.init(address=address, **kw)
+        ray.init(address=address, include_dashboard=True, **kw)
     return True
 
 
@@ -374,7 +383,7 @@ def run_sweep(
     ray_session = ExitStack()  # disconnects from Ray at the end when this sweep connected (stops a local Ray)
 
     def start_ray() -> None:
-        if init_ray(opts.address, opts.num_cpus):
+        if init_ray(opts.address, opts.num_cpus, dashboard=workers_per_trial > 1):  # one-process trials need none
             ray_session.callback(_shutdown_ray)
 
     with ray_session, tracking_server(opts.tracking_uri, start_ray) as (uri, _):
