@@ -48,20 +48,19 @@ def main() -> None:
     from pico_dist.sweep.space import ABLATION_PRESETS, ablation_space
 
     work = Path(tempfile.mkdtemp(prefix="pico_sweep_overhead_"))
-    data = Path(args.data) if args.data else work / "data"
-    prepare_smoke_data(str(data))
     overrides = [*args.overrides, *([f"train.epochs={args.epochs}"] if args.epochs else [])]
     opts = SweepOptions(
         name="overhead",
         config=str(ROOT / "configs" / "smoke.yaml"),
         overrides=overrides,
-        data_root=str(data),
+        data_root=args.data,  # None: prepare_smoke_data writes the smoke set under the sweep's folder
         out_root=str(work / "sweeps"),
         num_cpus=args.cpus,
         gpus_per_trial=0.0,
         cpus_per_trial=1.0,
         tracking_uri=f"sqlite:///{work / 'mlflow.db'}",
     )
+    prepare_smoke_data(opts)
 
     def report(result) -> None:
         write_report(records_from_trials([asdict(r) for r in result.rows]), result.sweep_dir)
