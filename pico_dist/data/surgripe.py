@@ -459,14 +459,28 @@ class SurgRIPESplit:
 
 
 def require_splits(
-    data_root: str | Path, tool: str, splits: list[str], train_split: str = "TRAIN", skip_missing: bool = False
+    data_root: str | Path,
+    tool: str,
+    splits: list[str],
+    train_split: str = "TRAIN",
+    skip_missing: bool = False,
+    named_by: str | None = None,
 ) -> tuple[SurgRIPESplit, list[SurgRIPESplit]]:
     """(the TRAIN split, each of ``splits``): what an evaluation reads (the TRAIN split for the mean-pose
     baseline), read before any model is loaded; a missing split is a DataError naming its folder and the splits
-    that are there (``skip_missing``: left out instead)."""
+    that are there, and then ``named_by`` (where ``splits`` came from, e.g. ``eval.splits=[TEST, TEST_OCC]``)
+    (``skip_missing``: left out instead)."""
     train = SurgRIPESplit(data_root, tool, train_split)
     if skip_missing:
         splits = [name for name in splits if (Path(data_root) / tool / name).is_dir()]
     if not splits and not skip_missing:
         raise ValueError("no splits to evaluate (e.g. --splits TEST TEST_OCC)")
-    return train, [SurgRIPESplit(data_root, tool, name) for name in splits]
+    read = []
+    for name in splits:
+        try:
+            read.append(SurgRIPESplit(data_root, tool, name))
+        except DataError as e:
+            if named_by is None:
+                raise
+            raise DataError(f"{e}; {named_by}") from e
+    return train, read

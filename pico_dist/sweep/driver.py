@@ -29,7 +29,7 @@ import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ from typing import Any
 from pico_dist.io import atomic_write
 from pico_dist.sweep.preflight import check_trial_data, trial_configs
 from pico_dist.sweep.space import describe_space
-from pico_dist.sweep.trial import TrialSpec, run_trial
+from pico_dist.sweep.trial import TrialSpec, env_var, run_trial
 from pico_dist.tracking.run_names import sweep_run_name
 from pico_dist.tracking.server import MlflowServer, free_port
 from pico_dist.tracking.ui import browse_lines, ensure_experiment
@@ -308,21 +308,11 @@ def build_tuner(
     )
 
 
-@contextmanager
-def _no_tensorboard_logger() -> Iterator[None]:
+def _no_tensorboard_logger() -> AbstractContextManager[None]:
     """Tune without its automatic loggers while the sweep runs (the build passes its CSV and JSON ones): the
     TensorBoard logger that Tune adds when tensorboardX is installed (ray[tune] installs it) imports torch into
     the driver, which otherwise needs none, for files nobody reads here (runs are compared in MLflow)."""
-    key = "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS"
-    before = os.environ.get(key)
-    os.environ[key] = "1"
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = before
+    return env_var("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
 
 
 def _tune_statuses(results) -> list[str | None]:

@@ -32,7 +32,7 @@ import shutil
 import socket
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -308,13 +308,12 @@ def _train_and_report(
 
 
 @contextmanager
-def _run_context(tags: dict[str, str]) -> Iterator[None]:
-    """``$MLFLOW_RUN_CONTEXT`` set to ``tags`` meanwhile: MLflow creates a new run with them (a reused Tune actor runs
-    several trials in one process, so the variable is put back afterwards)."""
-    name = "MLFLOW_RUN_CONTEXT"
+def env_var(name: str, value: str | None) -> Iterator[None]:
+    """``$name`` set to ``value`` meanwhile (None: left as it is), then put back as it was; the rest of the
+    environment is not touched."""
     before = os.environ.get(name)
-    if tags:
-        os.environ[name] = json.dumps(tags)
+    if value is not None:
+        os.environ[name] = value
     try:
         yield
     finally:
@@ -322,6 +321,12 @@ def _run_context(tags: dict[str, str]) -> Iterator[None]:
             os.environ.pop(name, None)
         else:
             os.environ[name] = before
+
+
+def _run_context(tags: dict[str, str]) -> AbstractContextManager[None]:
+    """``$MLFLOW_RUN_CONTEXT`` set to ``tags`` meanwhile: MLflow creates a new run with them (a reused Tune actor runs
+    several trials in one process, so the variable is put back afterwards)."""
+    return env_var("MLFLOW_RUN_CONTEXT", json.dumps(tags) if tags else None)
 
 
 def _reset_accelerate_state() -> None:

@@ -14,7 +14,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pico_dist.data.surgripe import DataError, SurgRIPESplit, require_splits
+from pico_dist.data.surgripe import require_splits
 from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri, tracking_uri_source
 from pico_dist.train.config import JobConfig
 
@@ -78,12 +78,8 @@ def check_eval_splits(cfg: JobConfig) -> None:
     The TRAIN split is read first, so that a missing data folder reads as it always did."""
     if not cfg.eval.at_end:
         return
-    d = cfg.data
-    SurgRIPESplit(d.root, d.tool, d.train_split)
-    try:
-        require_splits(d.root, d.tool, list(cfg.eval.splits), d.train_split)
-    except DataError as e:
-        raise DataError(f"{e}; eval.splits=[{', '.join(cfg.eval.splits)}]") from e
+    d, named_by = cfg.data, f"eval.splits=[{', '.join(cfg.eval.splits)}]"
+    require_splits(d.root, d.tool, list(cfg.eval.splits), d.train_split, named_by=named_by)
 
 
 def resume_path(cfg: JobConfig) -> Path | None:
