@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -42,6 +40,7 @@ from pico_dist.tracking.run_names import sweep_run_name
 from pico_dist.tracking.server import MlflowServer, free_port
 from pico_dist.tracking.ui import browse_lines, ensure_experiment
 from pico_dist.tracking.uri import check_tracking_uri, resolve_tracking_uri
+from pico_dist.tracking.watchdog import server_watchdog
 
 
 @dataclass
@@ -132,57 +131,6 @@ def tracking_server(uri: str | None, while_starting: Callable[[], None] = lambda
             yield server.uri, f"mlflow ui --backend-store-uri {resolved}"
         finally:
             server.stop()
-
-
-#: The watchdog `server_watchdog` runs (``python -c``; argv: the server's pid and start time): it blocks on its
-#: stdin, a pipe from the driver, which reaches its end when the driver closes it or dies; then, if the server
-#: still runs (the same process: its start time matches), it stops the server and every process under it.
-_WATCHDOG = """
-import signal, sys
-import psutil
-signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the driver stops the server itself
-pid, started = int(sys.argv[1]), float(sys.argv[2])
-sys.stdin.buffer.read()
-try:
-    server = psutil.Process(pid)
-    if abs(server.create_time() - started) > 1e-3:
-        sys.exit(0)
-    procs = [server, *server.children(recursive=True)]
-except psutil.NoSuchProcess:
-    sys.exit(0)
-for p in procs:
-    try:
-        p.terminate()
-    except psutil.NoSuchProcess:
-        pass
-_, alive = psutil.wait_procs(procs, timeout=15)
-for p in alive:
-    try:
-        p.kill()
-    except psutil.NoSuchProcess:
-        pass
-"""
-
-
-@contextmanager
-def server_watchdog(pid: int) -> Iterator[subprocess.Popen]:
-    """A watchdog process that stops the server ``pid`` (and its children) once this process is gone: on leaving
-    the block (the server stopped already: it does nothing) or when this process dies without leaving it (SIGKILL,
-    OOM: the server would otherwise outlive the driver and keep its port and store)."""
-    import psutil
-
-    started = psutil.Process(pid).create_time()
-    cmd = [sys.executable, "-c", _WATCHDOG, str(pid), repr(started)]
-    watchdog = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
-    assert watchdog.stdin is not None  # stdin=PIPE
-    try:
-        yield watchdog
-    finally:
-        watchdog.stdin.close()
-        try:
-            watchdog.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            watchdog.kill()
 
 
 def start_parent_run(

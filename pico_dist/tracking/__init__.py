@@ -7,7 +7,7 @@
 - `datasets`: a data split as a run's dataset input, and the duplicate-key answer two runs logging it at once get;
 - `facts`: what a run records about where it ran (versions, host, git commit) and its system metrics;
 - `run_names`: names that say what a run is;
-- `server`: a local ``mlflow server`` and free ports;
+- `server`: a local ``mlflow server`` and free ports; `watchdog`: stops such a server when its starter dies;
 - `outbox`: logging that outlives its server; `auth`: credentials for a server that lets in only its users.
 
 The records flow here from the train loop, the sweeps, the export and the CLI; tracking knows none of them.
