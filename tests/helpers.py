@@ -207,6 +207,16 @@ def run_failing(cmd: list[str], cwd: Path, timeout: int = 600, env: dict | None 
     return proc
 
 
+#: The environment under which Python lists every module it imports on stderr (``-X importtime``).
+IMPORT_TIMES = {"PYTHONPROFILEIMPORTTIME": "1"}
+
+
+def imported_modules(stderr: str) -> set[str]:
+    """The modules a process run with `IMPORT_TIMES` imported, read from its stderr."""
+    lines = (line.split("|")[-1].strip() for line in stderr.splitlines() if line.startswith("import time:"))
+    return {name for name in lines if name and " " not in name}  # not the header line
+
+
 def error_line(proc: subprocess.CompletedProcess | str, prefix: str = "error: ") -> str:
     """The one line of stderr (a finished process's, or the text) that reports the error; asserts there is exactly
     one, that it starts with ``prefix`` and that no traceback was printed."""

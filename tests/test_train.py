@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers import ROOT, accelerate_launch, run, smoke_command
+from helpers import IMPORT_TIMES, ROOT, accelerate_launch, imported_modules, run, smoke_command
 from torch.utils.data import DataLoader
 
 from pico_dist.data.config import DataConfig
@@ -30,9 +30,11 @@ def summary(out: Path) -> dict:
 @pytest.mark.slow
 def test_single_process_run_writes_checkpoints_and_evaluation(synth_root, tmp_path) -> None:
     out = tmp_path / "run"
-    run(smoke_command(synth_root, out, "eval.splits=[TEST,TEST_OCC]"), tmp_path)
+    proc = run(smoke_command(synth_root, out, "eval.splits=[TEST,TEST_OCC]"), tmp_path, env=IMPORT_TIMES)
     s = summary(out)
     assert s["world_size"] == 1 and s["epochs_run"] == 2
+    modules = imported_modules(proc.stderr)
+    assert "accelerate" in modules and not {m for m in modules if m.split(".")[0] == "deepspeed"}  # not a DeepSpeed run
     for name in ("last", "best"):
         ckpt = load_checkpoint(out / "checkpoints" / f"{name}.pt")  # weights_only=True
         assert {"model", "optimizer", "scheduler", "epoch", "rng", "config", "metric", "early_stopping"} <= set(ckpt)
