@@ -27,6 +27,7 @@ import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from _results import write_result
 
@@ -128,7 +129,37 @@ def sweep_phases(sweep_dir: Path, start: float, end: float, slots: int, sum_tria
         "trials_span_s": round(span, 1),
         "tail_s": round(end - max(ends), 1),
         "overhead_fraction_within_span": round((span * slots - sum_trial_s) / sum_trial_s, 3),
+        **actor_costs(sweep_dir),
     }
+
+
+def actor_costs(sweep_dir: Path) -> dict[str, Any]:
+    """Where the time between trials goes. A trial's set-up is its start (``trial.json``) to its `train` call:
+    done time − start − ``train_s`` (``trial_done.json``). The first trial on each actor (a new pid) pays the
+    actor's imports of the training stack; a trial on a reused actor does not. ``gap_s``: from a trial's end to
+    the start of the next one on the same actor."""
+    trials = []
+    for d in (sweep_dir / "trials").iterdir():
+        if (d / "trial.json").is_file() and (d / "trial_done.json").is_file():
+            info, done = json.loads((d / "trial.json").read_text()), json.loads((d / "trial_done.json").read_text())
+            trials.append((info["started"], info["pid"], done["time"], done["metrics"]["train_s"]))
+    trials.sort()
+    first, reused, gaps, last_end = [], [], [], {}
+    for started, pid, done_time, train_s in trials:
+        (reused if pid in last_end else first).append(done_time - started - train_s)
+        if pid in last_end:
+            gaps.append(started - last_end[pid])
+        last_end[pid] = done_time
+    return {
+        "actors": len(last_end),
+        "first_trial_on_actor_setup_s": _mean(first),
+        "reused_actor_setup_s": _mean(reused),
+        "gap_between_trials_on_an_actor_s": _mean(gaps),
+    }
+
+
+def _mean(xs: list[float]) -> float | None:
+    return round(sum(xs) / len(xs), 2) if xs else None
 
 
 if __name__ == "__main__":

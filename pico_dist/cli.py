@@ -66,13 +66,12 @@ def _data_summary(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    if args.checkpoint:  # what needs no torch first: the checkpoint file and the splits are there
-        from pico_dist.data.surgripe import SurgRIPESplit
+    if args.checkpoint:  # what needs no torch first: the checkpoint file and the splits (TRAIN too) are there
+        from pico_dist.data.surgripe import require_splits
         from pico_dist.train.checkpoint import checkpoint_file
 
         checkpoint_file(args.checkpoint)
-        for name in args.splits:
-            SurgRIPESplit(args.data, args.tool, name)
+        require_splits(args.data, args.tool, args.splits)
     from pico_dist.train.evaluate import evaluate_checkpoint, evaluate_export
 
     if args.model:  # the exported folder on ONNX Runtime: what `pico-dist infer` and the organisers' harness run
