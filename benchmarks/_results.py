@@ -4,7 +4,10 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
 import subprocess
+from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +34,20 @@ def commit() -> str:
     return git("rev-parse", "--short", "HEAD") + ("+dirty" if dirty else "")
 
 
+def facts() -> dict[str, str | list[str]]:
+    """What every result is read with: the machine, the date (UTC), the commit and the CPU's `SPEED_FLAGS`."""
+    return {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
+        "date": datetime.now(UTC).strftime("%Y-%m-%d"),
+        "commit": commit(),
+        "cpu_flags": cpu_flags(),
+    }
+
+
 def write_result(result: dict, out: str | Path) -> Path:
+    """Write ``result`` with the `facts` it does not state itself (a benchmark may describe its machine more
+    closely) to ``out`` as JSON, and echo it."""
+    result = {**facts(), **result}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
