@@ -25,12 +25,13 @@ def cpu_flags() -> list[str]:
 
 
 def commit() -> str:
-    """The checked-out commit, ``+dirty`` when the work tree differs from it."""
+    """The checked-out commit, ``+dirty`` when the work tree differs from it (results files aside: a result written
+    earlier changes no code that is measured)."""
 
     def git(*a: str) -> str:
         return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
 
-    dirty = git("status", "--porcelain", "--untracked-files=no")
+    dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!benchmarks/results")
     return git("rev-parse", "--short", "HEAD") + ("+dirty" if dirty else "")
 
 
