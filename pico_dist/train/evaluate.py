@@ -351,6 +351,15 @@ def evaluate_poses(
     """Metrics, predictions, tables and the plot for each split of ``splits`` under ``data_root/tool``, with the
     ``headline`` box source (detector | mask) and the mask boxes beside it."""
     train, test_splits = require_splits(data_root, tool, splits, train_split, skip_missing)
+    return evaluate_read_splits(source, train, test_splits, out_dir, headline)
+
+
+def evaluate_read_splits(
+    source: PoseSource, train: SurgRIPESplit, test_splits: list[SurgRIPESplit], out_dir: str | Path, headline: str
+) -> EvalReport:
+    """`evaluate_poses` on splits `require_splits` has read: ``train`` for the mean-pose baseline, each of
+    ``test_splits`` evaluated."""
+    tool = train.tool
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     baseline_pose = mean_training_pose(train)
@@ -457,7 +466,7 @@ def evaluate_export(
 ) -> EvalReport:
     """`evaluate_poses` of an exported folder on ONNX Runtime: what the organisers' harness runs (`ExportedPoses`),
     its own detector's boxes as the headline unless ``box_source="mask"``."""
-    require_splits(data_root, tool, splits, train_split, skip_missing)  # before the graphs are loaded
+    train, test_splits = require_splits(data_root, tool, splits, train_split, skip_missing)  # before the graphs load
     source = ExportedPoses(model_dir, precision, batch_size, threads)
     headline = headline_box_source(box_source, True)
-    return evaluate_poses(source, data_root, tool, splits, out_dir, headline, skip_missing, train_split)
+    return evaluate_read_splits(source, train, test_splits, out_dir, headline)
