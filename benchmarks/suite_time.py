@@ -1,0 +1,167 @@
+"""Where the test suite's time goes: the whole pytest run (as `make test` runs it, on every core), its wall time,
+the CPU seconds the machine spent meanwhile, those seconds by kind of process, and the slowest tests, as JSON.
+
+A sampler reads ``/proc`` every ``--interval`` seconds during the run: each process's own CPU time (user + system,
+not its children's) under the kind its command line names (the pytest workers, training and CLI subprocesses, Ray's
+trial actors, Ray's other processes, MLflow servers, PostgreSQL, sweep drivers). A process that lives shorter than
+one interval can be missed, so the kinds add up to a little less than ``busy_cpu_s`` (from ``/proc/stat``). The run
+is as noisy as the machine: run it with nothing else going on.
+
+    python benchmarks/suite_time.py [--slowest 10] [--out benchmarks/results/suite_time.json] [pytest args ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from _results import write_result
+
+ROOT = Path(__file__).resolve().parents[1]
+TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+#: (kind, a pattern of the command line), first match wins: the order puts the specific before the general.
+KINDS = [
+    ("MLflow servers", r"mlflow server|uvicorn .*mlflow"),
+    ("PostgreSQL", r"^postgres|postgresql/\d+/bin"),
+    ("Ray trial actors", r"^ray::(ImplicitFunc|RayTrainWorker)"),
+    (
+        "Ray: other actors and daemons",
+        r"^ray::|raylet|gcs_server|dashboard|log_monitor|monitor\.py|runtime_env|default_worker\.py|bin/ray ",
+    ),
+    ("sweep drivers and reports", r"sweeps/\w+\.py|sweep_faults\.py"),
+    ("training and CLI subprocesses", r"train\.py|accelerate|ddp_one_step|multinode_step|pico-dist|pico_dist"),
+    ("pytest and its workers", r"pytest|exec\(eval\(sys"),
+]
+
+
+def kind_of(cmdline: str) -> str:
+    for kind, pattern in KINDS:
+        if re.search(pattern, cmdline):
+            return kind
+    return "other"
+
+
+def proc_cpu_s(pid: str) -> tuple[float, str] | None:
+    """(own user + system CPU seconds, start time in ticks: with the pid, a process's identity), None if gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rfind(")") + 2 :].split()
+    return (int(fields[11]) + int(fields[12])) * TICK_S, fields[19]
+
+
+def cmdline_of(pid: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def busy_cpu_s() -> float:
+    """CPU seconds this machine spent busy since boot (all but idle and iowait), from /proc/stat."""
+    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
+    return (sum(values) - values[3] - values[4]) * TICK_S
+
+
+class Sampler(threading.Thread):
+    """Samples every process's own CPU time and command line until `stop`; `by_kind` sums the CPU spent meanwhile."""
+
+    def __init__(self, interval_s: float):
+        super().__init__(daemon=True)
+        self.interval_s = interval_s
+        self._stop_event = threading.Event()
+        self.start_cpu: dict[tuple[str, str], float] = {}  # what processes alive at the start had spent already
+        self.last_cpu: dict[tuple[str, str], float] = {}
+        self.cmdline: dict[tuple[str, str], str] = {}
+
+    def sample(self, first: bool = False) -> None:
+        for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+            got = proc_cpu_s(pid)
+            if got is None:
+                continue
+            key = (pid, got[1])
+            if first:
+                self.start_cpu[key] = got[0]
+            self.last_cpu[key] = got[0]
+            cmd = cmdline_of(pid)
+            if cmd:  # the latest: Ray's workers retitle themselves after their start
+                self.cmdline[key] = cmd
+
+    def run(self) -> None:
+        while not self._stop_event.wait(self.interval_s):
+            self.sample()
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self.join()
+        self.sample()
+
+    def by_kind(self) -> dict[str, dict[str, float | int]]:
+        cpu: dict[str, float] = defaultdict(float)
+        count: dict[str, int] = defaultdict(int)
+        me = str(os.getpid())
+        for key, last in self.last_cpu.items():
+            spent = last - self.start_cpu.get(key, 0.0)
+            if key[0] == me or spent <= 0:
+                continue
+            kind = kind_of(self.cmdline.get(key, ""))
+            cpu[kind] += spent
+            count[kind] += 1
+        order = sorted(cpu, key=lambda k: -cpu[k])
+        return {k: {"cpu_s": round(cpu[k], 1), "processes": count[k]} for k in order}
+
+
+def slowest_tests(output: str, n: int) -> list[dict[str, str | float]]:
+    """The first ``n`` rows of pytest's ``--durations`` table: seconds, phase (call, setup, teardown) and test."""
+    rows = re.findall(r"^([\d.]+)s (call|setup|teardown)\s+(\S+)$", output, flags=re.MULTILINE)
+    return [{"s": float(s), "phase": phase, "test": test} for s, phase, test in rows[:n]]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--slowest", type=int, default=10, help="how many of the slowest tests to keep")
+    parser.add_argument("--interval", type=float, default=0.5, help="seconds between samples of /proc")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "suite_time.json"))
+    parser.add_argument("pytest_args", nargs="*", help="passed to pytest after the project's own options")
+    args = parser.parse_args()
+
+    cmd = [str(Path(sys.executable).parent / "pytest"), f"--durations={args.slowest}", *args.pytest_args]
+    sampler = Sampler(args.interval)
+    sampler.sample(first=True)
+    sampler.start()
+    busy0, t0 = busy_cpu_s(), time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
+    sampler.stop()
+    summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
+    write_result(
+        {
+            "what": "the whole pytest suite on every core (pytest-xdist -n auto, as make test runs it)",
+            "command": " ".join(["pytest", *cmd[1:]]),
+            "returncode": proc.returncode,
+            "summary": summary,
+            "wall_s": round(wall, 1),
+            "goal_wall_s": 600,
+            "busy_cpu_s": round(busy, 1),
+            "busy_fraction": round(busy / (wall * (os.cpu_count() or 1)), 3),
+            "cpu_s_by_kind": sampler.by_kind(),
+            "slowest": slowest_tests(proc.stdout, args.slowest),
+        },
+        args.out,
+    )
+    if proc.returncode != 0:
+        print(proc.stdout[-4000:], proc.stderr[-2000:], sep="\n", file=sys.stderr)
+        sys.exit(proc.returncode)
+
+
+if __name__ == "__main__":
+    main()
