@@ -234,6 +234,10 @@ def _checkpoint_run_id(last: Path) -> tuple[bool, str | None]:
     return True, ckpt.get("mlflow_run_id") if isinstance(ckpt, dict) else None
 
 
+#: The ``superseded`` tag's value on a child run that a later attempt of its trial replaced (and deleted).
+SUPERSEDED_TAG = "an earlier attempt of this trial; the trial started again"
+
+
 def supersede_earlier_runs(uri: str, parent_run_id: str, trial_id: str, last: Path) -> list[str]:
     """Delete the child runs of this trial that the attempt starting now replaces: every earlier one when it starts
     from epoch 0 (no ``last`` checkpoint), all but the checkpoint's run when it resumes. Each is tagged
@@ -252,7 +256,7 @@ def supersede_earlier_runs(uri: str, parent_run_id: str, trial_id: str, last: Pa
     ids = [r.info.run_id for r in client.search_runs([experiment_id], query, max_results=1000)]
     ids = [run_id for run_id in ids if run_id != keep]
     for run_id in ids:
-        client.set_tag(run_id, "superseded", "an earlier attempt of this trial; the trial started again from epoch 0")
+        client.set_tag(run_id, "superseded", SUPERSEDED_TAG)
         if client.get_run(run_id).info.status == "RUNNING":
             client.set_terminated(run_id, status="KILLED")
         client.delete_run(run_id)
