@@ -59,6 +59,16 @@ def field_type(cls: type, dotted_key: str) -> Any | None:
     return tp
 
 
+def holds_text(cls: type, dotted_key: str) -> bool:
+    """Whether field ``a.b.c`` of dataclass ``cls`` holds a string: typed ``str`` (or ``str | None``), or a key of a
+    ``dict[str, str]`` field (``tracking.tags.trial_id``)."""
+    tp = field_type(cls, dotted_key)
+    if tp is None and "." in dotted_key:
+        parent = field_type(cls, dotted_key.rsplit(".", 1)[0])
+        return get_origin(parent) is dict and get_args(parent)[1:] == (str,)
+    return tp is str or (get_origin(tp) in (Union, types.UnionType) and set(get_args(tp)) == {str, type(None)})
+
+
 def not_one_of(value: Any, allowed: tuple[Any, ...]) -> str:
     """The one wording of a choice error: ``'foo' is not one of ['none', 'cosine', 'step']``."""
     return f"{value!r} is not one of {list(allowed)}"

@@ -560,3 +560,22 @@ def test_a_choice_on_the_command_line_is_taken_as_written(tmp_path) -> None:
         load_config(path)
     path.write_text("train:\n  precision:\n    mixed_precision: 'no'\n")
     assert load_config(path).train.precision.mixed_precision == "no"
+
+
+@pytest.mark.parametrize(
+    "override, read",
+    [
+        ("tracking.tags.trial_id=11087_00000", lambda c: c.tracking.tags["trial_id"]),  # a Tune trial id, all digits
+        ("tracking.run_name=007", lambda c: c.tracking.run_name),
+        ("tracking.experiment=2026-12-24", lambda c: c.tracking.experiment),
+        ("tracking.tags.reviewed=yes", lambda c: c.tracking.tags["reviewed"]),
+        ("tracking.run_name=1e3", lambda c: c.tracking.run_name),
+    ],
+    ids=["trial-id", "leading-zeros", "date", "yes", "exponent"],
+)
+def test_a_string_on_the_command_line_is_taken_as_written(override: str, read) -> None:
+    """YAML reads ``11087_00000`` as the integer 1108700000 (and ``007``, ``yes``, a date, ``1e3`` as numbers, a
+    boolean, a date): a field that holds a string gets the text as written; numbers and null still parse."""
+    assert read(load_config(None, [override])) == override.split("=", 1)[1]
+    cfg = load_config(None, ["tracking.run_name=null", "train.epochs=3", "train.optimizer.lr=1e-3"])
+    assert cfg.tracking.run_name is None and cfg.train.epochs == 3 and cfg.train.optimizer.lr == pytest.approx(1e-3)

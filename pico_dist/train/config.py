@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
-from pico_dist.choices import FieldValueError, check_choices, field_type, literal_values, not_one_of
+from pico_dist.choices import FieldValueError, check_choices, field_type, holds_text, literal_values, not_one_of
 from pico_dist.data.config import DataConfig
 from pico_dist.losses import LossConfig
 
@@ -550,12 +550,13 @@ def _first_breaking(layers: list[Any], overrides: Sequence[str]) -> str | None:
 
 
 def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
-    """``key=value`` overrides as one layer, values parsed as YAML, except that a choice is taken as written: YAML
-    reads ``train.mixed_precision=no`` as false."""
+    """``key=value`` overrides as one layer, values parsed as YAML, except that a choice is taken as written (YAML
+    reads ``train.mixed_precision=no`` as false), and so is a value YAML reads as other than a string for a field
+    that holds one (`holds_text`): a sweep's ``tracking.tags.trial_id=11087_00000`` stays that, not 1108700000."""
     layer = OmegaConf.create()
     for override in overrides:
         key, text = override.split("=", 1)
-        if text in (literal_values(field_type(JobConfig, key)) or ()):
+        if text in (literal_values(field_type(JobConfig, key)) or ()) or _text_yaml_would_retype(key, text):
             OmegaConf.update(layer, key, text)
             continue
         try:
@@ -564,6 +565,20 @@ def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
             problem = yaml_problem(e).split(": ", 1)[-1]  # the position is within the value, not a file
             raise ConfigError(f"{key}: {text!r} is not a YAML value ({problem})") from e
     return layer
+
+
+def _text_yaml_would_retype(key: str, text: str) -> bool:
+    """``text`` for the string field ``key`` is a YAML number, boolean or date (``007``, ``1e3``, ``yes``,
+    ``2026-12-24``, ``11087_00000``), which the field would then hold in YAML's spelling."""
+    if not holds_text(JobConfig, key):
+        return False
+    scratch = OmegaConf.create()
+    try:
+        scratch.merge_with_dotlist([f"value={text}"])  # read as the override itself would be (OmegaConf's YAML)
+    except (yaml.YAMLError, OmegaConfBaseException):
+        return False  # the override reports it
+    value = scratch.get("value")
+    return value is not None and not isinstance(value, str | DictConfig | ListConfig)
 
 
 def config_from_dict(d: dict[str, Any]) -> JobConfig:
