@@ -15,14 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from _results import commit, cpu_flags, write_result
+from _results import write_result
 
 from pico_dist.data.dataset import train_val_split
 from pico_dist.synth.generator import generate_dataset
@@ -133,10 +132,6 @@ def main() -> None:
     fitting = [c for c in candidates if c["grid_min"] <= args.limit_min]
     result = {
         "benchmark": "ablation_budget",
-        "date": time.strftime("%Y-%m-%d"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
-        "cpu_flags": cpu_flags(),
-        "commit": commit(),
         "load_avg_1min_at_end": os.getloadavg()[0],
         "config": str(CONFIG.relative_to(ROOT)),
         "threads_per_trial": threads,

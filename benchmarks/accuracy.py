@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -98,7 +97,6 @@ def main() -> None:
         "frames": {"TRAIN": args.train, "TEST": args.test, "TEST_OCC": args.test_occ} if args.data is None else None,
         "synth_s": round(synth_s, 1),
         "total_s": round(time.perf_counter() - start, 1),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
         "runs": runs,
     }
     write_result(result, args.out)

@@ -18,7 +18,6 @@ import argparse
 import hashlib
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -26,7 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import commit, cpu_flags, write_result
+from _results import write_result
 
 from pico_dist.data.summary import read_occlusion_table
 from pico_dist.data.surgripe import SurgRIPESplit
@@ -140,10 +139,6 @@ def main() -> None:
     digests = {r["train_test_digest"] for r in profiles.values()}
     result = {
         "benchmark": "occluded_split",
-        "date": time.strftime("%Y-%m-%d"),
-        "commit": commit(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
-        "cpu_flags": cpu_flags(),
         "load_avg_1min_at_end": round(os.getloadavg()[0], 2),
         "wall_s": round(wall_s, 1),
         "commands": {

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import tempfile
 import time
 from dataclasses import asdict
@@ -77,7 +75,6 @@ def main() -> None:
     write_result(
         {
             "what": "smoke ablation grid (6 presets x LND x 1 seed) on a local Ray: sweep wall time vs its trials",
-            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
             "slots": slots,
             "trials": len(trial_s),
             "wall_s": round(wall, 1),

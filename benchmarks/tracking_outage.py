@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 import torch
-from _results import commit, cpu_flags, write_result
+from _results import write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_FRACTION = 0.05
@@ -160,9 +160,7 @@ def main() -> None:
             "what": "Tracker.log_metrics (one epoch's metrics) with the MLflow server killed, against a smoke "
             "training step",
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.platform()}",
-            "cpu_flags": cpu_flags(),
             "torch_threads": torch.get_num_threads(),
-            "commit": commit(),
             "config": "configs/smoke.yaml (resnet18, 64 px, batch 4, preset full)",
             "mlflow_retry_env": retry_env or "MLflow's defaults (7 retries, backoff factor 2, 120 s timeout)",
             "metrics_per_call": len(logs),

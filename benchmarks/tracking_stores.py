@@ -12,15 +12,12 @@ last process's end), the median and p99 seconds of a call, and the failed calls 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from _results import ROOT, commit, cpu_flags, write_result
+from _results import ROOT, write_result
 from tracking_load import run_at_once
 
 sys.path.insert(0, str(ROOT / "tests"))
@@ -61,10 +58,6 @@ def main() -> int:
         "server": "mlflow server --workers 1 on 127.0.0.1, artifacts on local disk",
         "stores": stores,
         "postgresql_over_sqlite_throughput": stores["postgresql"]["metrics_per_s"] / stores["sqlite"]["metrics_per_s"],
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-        "cpu_flags": cpu_flags(),
-        "date": datetime.date.today().isoformat(),
-        "commit": commit(),
     }
     write_result(result, args.out)
     return 0

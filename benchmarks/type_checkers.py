@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import shutil
 import subprocess
@@ -19,7 +18,7 @@ import sys
 import tempfile
 import time
 
-from _results import ROOT, commit, cpu_flags, write_result
+from _results import ROOT, write_result
 
 TARGET = "pico_dist"
 
@@ -74,10 +73,6 @@ def main() -> None:
     write_result(
         {
             "benchmark": "type_checkers",
-            "date": time.strftime("%Y-%m-%d"),
-            "commit": commit(),
-            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
-            "cpu_flags": cpu_flags(),
             "load_avg_1min_at_end": round(os.getloadavg()[0], 2),
             "target": f"{TARGET}/",
             "chosen": "mypy",
