@@ -551,12 +551,13 @@ def _first_breaking(layers: list[Any], overrides: Sequence[str]) -> str | None:
 
 def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
     """``key=value`` overrides as one layer, values parsed as YAML, except that a choice is taken as written (YAML
-    reads ``train.mixed_precision=no`` as false), and so is a value YAML reads as other than a string for a field
-    that holds one (`holds_text`): a sweep's ``tracking.tags.trial_id=11087_00000`` stays that, not 1108700000."""
+    reads ``train.mixed_precision=no`` as false), and so is a value YAML reads as a number, boolean or date for a
+    field that holds text (`holds_text`): a sweep's ``tracking.tags.trial_id=11087_00000`` stays that, not
+    1108700000 (``007``, ``yes``, ``1e3``, ``2026-12-24`` likewise); ``null`` still reads as None."""
     layer = OmegaConf.create()
     for override in overrides:
         key, text = override.split("=", 1)
-        if text in (literal_values(field_type(JobConfig, key)) or ()) or _text_yaml_would_retype(key, text):
+        if text in (literal_values(field_type(JobConfig, key)) or ()):
             OmegaConf.update(layer, key, text)
             continue
         try:
@@ -564,21 +565,10 @@ def _overrides_layer(overrides: Sequence[str]) -> DictConfig:
         except yaml.YAMLError as e:
             problem = yaml_problem(e).split(": ", 1)[-1]  # the position is within the value, not a file
             raise ConfigError(f"{key}: {text!r} is not a YAML value ({problem})") from e
+        value = OmegaConf.select(layer, key)
+        if value is not None and not isinstance(value, str | DictConfig | ListConfig) and holds_text(JobConfig, key):
+            OmegaConf.update(layer, key, text)  # YAML retyped the text
     return layer
-
-
-def _text_yaml_would_retype(key: str, text: str) -> bool:
-    """``text`` for the string field ``key`` is a YAML number, boolean or date (``007``, ``1e3``, ``yes``,
-    ``2026-12-24``, ``11087_00000``), which the field would then hold in YAML's spelling."""
-    if not holds_text(JobConfig, key):
-        return False
-    scratch = OmegaConf.create()
-    try:
-        scratch.merge_with_dotlist([f"value={text}"])  # read as the override itself would be (OmegaConf's YAML)
-    except (yaml.YAMLError, OmegaConfBaseException):
-        return False  # the override reports it
-    value = scratch.get("value")
-    return value is not None and not isinstance(value, str | DictConfig | ListConfig)
 
 
 def config_from_dict(d: dict[str, Any]) -> JobConfig:
