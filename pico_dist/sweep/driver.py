@@ -35,7 +35,7 @@ from typing import Any
 from pico_dist.io import atomic_write
 from pico_dist.sweep.preflight import check_trial_data, trial_configs
 from pico_dist.sweep.space import describe_space
-from pico_dist.sweep.trial import SUPERSEDED_TAG, TrialSpec, env_var, run_trial
+from pico_dist.sweep.trial import TrialSpec, env_var, run_trial, supersede_run
 from pico_dist.tracking.run_names import sweep_run_name
 from pico_dist.tracking.server import MlflowServer, free_port
 from pico_dist.tracking.ui import browse_lines, ensure_experiment
@@ -415,9 +415,9 @@ def sweep_browse_lines(store: str, uri: str, parent_run_id: str, sweep_id: str) 
 def close_unfinished_children(uri: str, parent_run_id: str) -> list[str]:
     """Mark the child runs still RUNNING as KILLED: trials that Tune stopped early or whose process died before they
     could close their run (tag ``stopped``). A RUNNING run of a trial that has another run which ended is an attempt
-    that run replaced and that `supersede_earlier_runs` did not find when the trial started again (seen once after
-    a killed driver: the run of the attempt killed in its first epoch was still RUNNING at the resumed sweep's end):
-    it is tagged ``superseded`` and deleted too, so that each trial keeps one child run. Returns the ids of the runs
+    that run replaced but that `supersede_earlier_runs` did not find when the trial started again (a run that
+    reached the server later, or whose ``trial_id`` tag was not yet what the search asks for): it goes the way of
+    the runs that search finds (`supersede_run`), so that each trial keeps one child run. Returns the ids of the runs
     closed."""
     from mlflow import MlflowClient
 
@@ -427,14 +427,11 @@ def close_unfinished_children(uri: str, parent_run_id: str) -> list[str]:
     ended = {r.data.tags.get("trial_id") for r in children if r.info.status != "RUNNING"}
     closed = []
     for run in (r for r in children if r.info.status == "RUNNING"):
-        replaced = run.data.tags.get("trial_id") in ended - {None}
-        if replaced:
-            client.set_tag(run.info.run_id, "superseded", SUPERSEDED_TAG)
+        if run.data.tags.get("trial_id") in ended - {None}:
+            supersede_run(client, run)
         else:
             client.set_tag(run.info.run_id, "stopped", "by the scheduler, or its process ended without closing the run")
-        client.set_terminated(run.info.run_id, status="KILLED")
-        if replaced:
-            client.delete_run(run.info.run_id)
+            client.set_terminated(run.info.run_id, status="KILLED")
         closed.append(run.info.run_id)
     return closed
 

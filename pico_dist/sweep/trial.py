@@ -35,10 +35,14 @@ from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pico_dist.io import atomic_link
 from pico_dist.sweep.space import objective_value, overrides_of, trial_label
+
+if TYPE_CHECKING:
+    from mlflow import MlflowClient
+    from mlflow.entities import Run
 
 #: The keys of an ablation-grid trial, whose run is named by `pico_dist.train.loop.default_run_name`.
 ABLATION_KEYS = frozenset({"loss.preset", "data.tool", "train.seed"})
@@ -253,14 +257,19 @@ def supersede_earlier_runs(uri: str, parent_run_id: str, trial_id: str, last: Pa
     client = MlflowClient(uri)
     experiment_id = client.get_run(parent_run_id).info.experiment_id
     query = f"tags.mlflow.parentRunId = '{parent_run_id}' and tags.trial_id = '{trial_id}'"
-    ids = [r.info.run_id for r in client.search_runs([experiment_id], query, max_results=1000)]
-    ids = [run_id for run_id in ids if run_id != keep]
-    for run_id in ids:
-        client.set_tag(run_id, "superseded", SUPERSEDED_TAG)
-        if client.get_run(run_id).info.status == "RUNNING":
-            client.set_terminated(run_id, status="KILLED")
-        client.delete_run(run_id)
-    return ids
+    runs = [r for r in client.search_runs([experiment_id], query, max_results=1000) if r.info.run_id != keep]
+    for run in runs:
+        supersede_run(client, run)
+    return [r.info.run_id for r in runs]
+
+
+def supersede_run(client: MlflowClient, run: Run) -> None:
+    """Tag the child ``run`` (an MLflow Run of an attempt that another replaced) ``superseded``, end it KILLED if it
+    is still RUNNING (its process died), and delete it."""
+    client.set_tag(run.info.run_id, "superseded", SUPERSEDED_TAG)
+    if run.info.status == "RUNNING":
+        client.set_terminated(run.info.run_id, status="KILLED")
+    client.delete_run(run.info.run_id)
 
 
 def _train_and_report(
