@@ -71,7 +71,7 @@ def main() -> None:
     trial_s = [float(r.metrics["train_s"]) for r in result.rows]
     slots = min(args.cpus, len(trial_s))
     total = sum(trial_s)
-    phases = sweep_phases(result.sweep_dir, t0_epoch, t0_epoch + wall, slots, total)
+    phases = sweep_phases(trial_times(result.sweep_dir), t0_epoch, t0_epoch + wall, slots, total)
     write_result(
         {
             "what": "smoke ablation grid (6 presets x LND x 1 seed) on a local Ray: sweep wall time vs its trials",
@@ -111,44 +111,46 @@ def fixed_costs(work: Path) -> dict[str, float]:
     return {"ray_start_s": round(ray_s, 1), "mlflow_start_s": round(mlflow_s, 1)}
 
 
-def sweep_phases(sweep_dir: Path, start: float, end: float, slots: int, sum_trial_s: float) -> dict[str, float]:
+def trial_times(sweep_dir: Path) -> list[dict[str, Any]]:
+    """Each finished trial's times, by start: ``started`` (``trial.json``), ``pid`` (its actor), ``ended``
+    (``summary.json``'s mtime), ``done`` and ``train_s`` (``trial_done.json``), epoch seconds."""
+    trials = []
+    for d in (sweep_dir / "trials").iterdir():
+        files = [d / name for name in ("trial.json", "summary.json", "trial_done.json")]
+        if all(f.is_file() for f in files):
+            info, done = json.loads(files[0].read_text()), json.loads(files[2].read_text())
+            trials.append({"started": info["started"], "pid": info["pid"], "ended": files[1].stat().st_mtime,
+                           "done": done["time"], "train_s": done["metrics"]["train_s"]})  # fmt: skip
+    return sorted(trials, key=lambda t: t["started"])
+
+
+def sweep_phases(trials: list[dict[str, Any]], start: float, end: float, slots: int, sum_trial_s: float) -> dict:
     """Where the overhead sits: start-up (sweep start to the first trial's start: MLflow server, Ray, Tune, the
     first actors), the span in which trials run (its own overhead: gaps between trials), and the tail (report,
-    shutdown). Times from each trial's ``trial.json`` (start) and ``summary.json`` (end), epoch seconds."""
-    starts, ends = [], []
-    for d in (sweep_dir / "trials").iterdir():
-        if (d / "trial.json").is_file() and (d / "summary.json").is_file():
-            starts.append(json.loads((d / "trial.json").read_text())["started"])
-            ends.append((d / "summary.json").stat().st_mtime)
-    span = max(ends) - min(starts)
+    shutdown); `trial_times`' ``trials``."""
+    first_start, last_end = trials[0]["started"], max(t["ended"] for t in trials)
+    span = last_end - first_start
     return {
-        "startup_s": round(min(starts) - start, 1),
+        "startup_s": round(first_start - start, 1),
         "trials_span_s": round(span, 1),
-        "tail_s": round(end - max(ends), 1),
+        "tail_s": round(end - last_end, 1),
         "overhead_fraction_within_span": round((span * slots - sum_trial_s) / sum_trial_s, 3),
-        **actor_costs(sweep_dir),
+        **actor_costs(trials),
     }
 
 
-def actor_costs(sweep_dir: Path) -> dict[str, Any]:
-    """Where the time between trials goes. A trial's set-up is its start (``trial.json``) to its `train` call:
-    done time − start − ``train_s`` (``trial_done.json``). The first trial on each actor (a new pid) pays the
-    actor's imports of the training stack; a trial on a reused actor does not. ``gap_s``: from a trial's end to
-    the start of the next one on the same actor."""
-    trials = []
-    for d in (sweep_dir / "trials").iterdir():
-        if (d / "trial.json").is_file() and (d / "trial_done.json").is_file():
-            info, done = json.loads((d / "trial.json").read_text()), json.loads((d / "trial_done.json").read_text())
-            trials.append((info["started"], info["pid"], done["time"], done["metrics"]["train_s"]))
-    trials.sort()
-    first, reused, gaps, last_end = [], [], [], {}
-    for started, pid, done_time, train_s in trials:
-        (reused if pid in last_end else first).append(done_time - started - train_s)
-        if pid in last_end:
-            gaps.append(started - last_end[pid])
-        last_end[pid] = done_time
+def actor_costs(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """Where the time between trials goes. A trial's set-up is its start to its `train` call: done time − start −
+    ``train_s``. The first trial on each actor (a new pid) pays the actor's imports of the training stack; a trial
+    on a reused actor does not. The gap: from a trial's end to the start of the next one on the same actor."""
+    first, reused, gaps, last_done = [], [], [], {}
+    for t in trials:
+        (reused if t["pid"] in last_done else first).append(t["done"] - t["started"] - t["train_s"])
+        if t["pid"] in last_done:
+            gaps.append(t["started"] - last_done[t["pid"]])
+        last_done[t["pid"]] = t["done"]
     return {
-        "actors": len(last_end),
+        "actors": len(last_done),
         "first_trial_on_actor_setup_s": _mean(first),
         "reused_actor_setup_s": _mean(reused),
         "gap_between_trials_on_an_actor_s": _mean(gaps),
