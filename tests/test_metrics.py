@@ -30,7 +30,7 @@ from pico_dist.metrics import (
     xy_error_mm,
     z_error_mm,
 )
-from pico_dist.metrics.pose import _adds_distance_mm_reference, _model_tree
+from pico_dist.metrics.pose import _adds_distance_mm_reference, _model_tree, average_ranks
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 # Integer-valued model so translation-only offsets give bit-exact distances.
@@ -226,6 +226,22 @@ def test_spearman_monotone_and_reversed():
     # direct
     assert spearman([1, 2, 3, 4], [1, 4, 9, 16]) == pytest.approx(1.0)
     assert spearman([1, 2, 3, 4], [16, 9, 4, 1]) == pytest.approx(-1.0)
+
+
+@given(
+    st.lists(st.tuples(st.integers(-3, 3), st.floats(-1e3, 1e3, allow_nan=False)), min_size=2, max_size=40),
+)
+def test_spearman_is_scipys_with_ties(pairs) -> None:
+    """Integer values give ties; the ranks are scipy's ``rankdata(..., "average")`` and the correlation its
+    ``spearmanr``."""
+    from scipy.stats import rankdata, spearmanr
+
+    a, b = (np.array(v, dtype=np.float64) for v in zip(*pairs, strict=True))
+    np.testing.assert_array_equal(average_ranks(a), rankdata(a, "average"))
+    if np.all(a == a[0]) or np.all(b == b[0]):
+        assert math.isnan(spearman(a, b))
+    else:
+        assert spearman(a, b) == pytest.approx(float(spearmanr(a, b).statistic), abs=1e-12)
 
 
 def test_spearman_nan_cases_without_warnings():

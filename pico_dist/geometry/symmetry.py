@@ -64,7 +64,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -240,6 +239,8 @@ def _refine_mean(
 
     def f(v: np.ndarray) -> float:
         return float(nn_residual_mm(points, to_R(v)[None], n_query, tree)[0])
+
+    from scipy.optimize import minimize  # imported here: only a symmetry search needs it, not a cached result
 
     v0 = Rotation.from_matrix(R0).as_rotvec()
     opt = minimize(f, v0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-4, "maxiter": 200})

@@ -33,7 +33,6 @@ from types import MappingProxyType
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.stats import spearmanr
 
 from pico_dist.geometry.so3 import orthonormality_error, rotation_flags
 
@@ -43,6 +42,7 @@ __all__ = [
     "add_distance_mm",
     "add_pass",
     "adds_distance_mm",
+    "average_ranks",
     "cmd_pass",
     "pose_metrics",
     "proj2d_distance_px",
@@ -317,7 +317,22 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
         return math.nan
     if np.all(a == a[0]) or np.all(b == b[0]):
         return math.nan
-    return float(spearmanr(a, b).statistic)
+    return float(np.corrcoef(average_ranks(a), average_ranks(b))[0, 1])
+
+
+def average_ranks(x: np.ndarray) -> np.ndarray:
+    """The 1-based ranks (N,) of the values x (N,), tied values sharing the mean of their ranks: scipy.stats'
+    ``rankdata(x, "average")`` (tested equal), written here because validation computes a Spearman correlation every
+    epoch, and importing scipy.stats (with the scipy.optimize it pulls in) would slow every training process's start."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    order = np.argsort(x, kind="stable")
+    ordered = x[order]
+    starts_group = np.r_[True, ordered[1:] != ordered[:-1]]
+    starts = np.flatnonzero(starts_group)
+    ends = np.r_[starts[1:], len(x)]  # one past each group's last position (0-based)
+    ranks = np.empty(len(x), dtype=np.float64)
+    ranks[order] = ((starts + 1 + ends) / 2.0)[np.cumsum(starts_group) - 1]  # the mean of ranks starts+1 .. ends
+    return ranks
 
 
 # --------------------------------------------------------------------------------------------------------------
