@@ -4,12 +4,19 @@ from our generator. Helper functions live in helpers.py."""
 from __future__ import annotations
 
 import os
+import pickle
 import re
+import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
+from filelock import FileLock
 from helpers import write_organisers_layout, write_someone_elses_set
 from hypothesis import settings
+
+T = TypeVar("T")
 
 
 def _share_the_cores_among_xdist_workers() -> None:
@@ -30,6 +37,24 @@ settings.register_profile("pico", max_examples=60, deadline=None, derandomize=os
 settings.load_profile("pico")
 
 
+def built_once(tmp_path_factory, name: str, build: Callable[[Path], T]) -> T:
+    """``build(folder)`` once for the whole run, whichever pytest-xdist worker asks first: the others wait for it
+    (a file lock) and get the same result back (pickled beside the folder). A fixture of files that no test
+    changes is then made once, not once per worker."""
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the run's folder, above each worker's own
+    folder, result = shared / f"once-{name}", shared / f"once-{name}.pickle"
+    with FileLock(shared / f"once-{name}.lock"):
+        if result.is_file():
+            return pickle.loads(result.read_bytes())
+        shutil.rmtree(folder, ignore_errors=True)  # left by a build that failed
+        folder.mkdir()
+        made = build(folder)
+        result.write_bytes(pickle.dumps(made))
+        return made
+
+
 @pytest.fixture(scope="session")
 def organisers_root(tmp_path_factory) -> Path:
     return write_organisers_layout(tmp_path_factory.mktemp("organisers"))
@@ -46,8 +71,10 @@ def synth_root(tmp_path_factory) -> Path:
     """A small synthetic data set (LND: 16 TRAIN, 4 TEST, 4 TEST_OCC frames) from our generator."""
     from pico_dist.synth.generator import generate_dataset
 
-    root = tmp_path_factory.mktemp("synth")
-    return generate_dataset(root, tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, progress=False)
+    def build(folder: Path) -> Path:
+        return generate_dataset(folder, tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4}, progress=False)
+
+    return built_once(tmp_path_factory, "synth", build)
 
 
 # ---------------------------------------------------------------- the real-time path (tests/realtime.py)
@@ -58,7 +85,7 @@ def random_checkpoint(synth_root, tmp_path_factory) -> Path:
     """A random-init ResNet-18 (64 px, the demo's crop options) saved as training saves a checkpoint."""
     from realtime import random_checkpoint
 
-    return random_checkpoint(synth_root, tmp_path_factory.mktemp("ckpt") / "best.pt")
+    return built_once(tmp_path_factory, "ckpt", lambda folder: random_checkpoint(synth_root, folder / "best.pt"))
 
 
 @pytest.fixture(scope="session")
@@ -66,7 +93,7 @@ def trained_detector(synth_root, tmp_path_factory):
     """The crop detector trained on synth_root's TRAIN frames (a DetectorReport)."""
     from realtime import trained_detector
 
-    return trained_detector(synth_root, tmp_path_factory.mktemp("detector"))
+    return built_once(tmp_path_factory, "detector", lambda folder: trained_detector(synth_root, folder))
 
 
 @pytest.fixture(scope="session")
@@ -74,7 +101,9 @@ def exported_model(random_checkpoint, trained_detector, tmp_path_factory):
     """random_checkpoint exported with INT8 and the trained detector (an ExportReport; its folder is model_dir)."""
     from realtime import exported
 
-    return exported(random_checkpoint, trained_detector.path, tmp_path_factory.mktemp("export"))
+    return built_once(
+        tmp_path_factory, "export", lambda folder: exported(random_checkpoint, trained_detector.path, folder)
+    )
 
 
 # ---------------------------------------------------------------- tracking servers (tests/servers.py)
