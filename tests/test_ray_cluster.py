@@ -256,17 +256,17 @@ def _local_smoke_grid(base: Path, data: Path, logs: Path) -> dict[str, float | N
 
 @pytest.mark.slow
 @pytest.mark.timeout(3000)
-def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_on_localhost(tmp_path) -> None:
+def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_on_localhost(
+    synth_root, shared_mlflow, tmp_path
+) -> None:
     """`ray up -y` the on-prem cluster file with head_ip 127.0.0.1 (a throwaway user over a private sshd), the
-    `ray submit … --smoke` line of docs/sweeps.md against a data set in a temp folder and the test's MLflow server, the
-    parent run and its six children checked there, then `ray down -y` + `ray stop`: no process of the user or of
-    the sshd is left. With RAY_SUBMIT_RESULTS set (benchmarks/results/ray_submit.json), the same grid then runs here
-    (`python sweeps/ablation.py --smoke`), for its time."""
+    `ray submit … --smoke` line of docs/sweeps.md against a copy of the session's data set in a folder that user
+    reads and the session's MLflow server, the parent run and its six children checked there, then `ray down -y` +
+    `ray stop`: no process of the user or of the sshd is left. With RAY_SUBMIT_RESULTS set
+    (benchmarks/results/ray_submit.json), the same grid then runs here (`python sweeps/ablation.py --smoke`), for
+    its time."""
     import onprem_cluster
     import psutil
-    from servers import mlflow_server
-
-    from pico_dist.synth.generator import generate_dataset
 
     reason = onprem_cluster.requirements()
     if reason:
@@ -274,9 +274,9 @@ def test_ray_up_and_ray_submit_run_the_smoke_grid_on_an_onprem_cluster_over_ssh_
     base = Path(tempfile.mkdtemp(prefix="pr", dir="/tmp"))  # short: Ray's socket paths live under it
     times: dict[str, float | int | None] = {}
     try:
-        data = generate_dataset(base / "data", tools=("LND",), counts={"TRAIN": 16, "TEST": 4, "TEST_OCC": 4},
-                                progress=False)  # fmt: skip
-        with mlflow_server(base / "mlflow", "sqlite", None) as server, onprem_cluster.LocalhostNode(base) as node:
+        data = Path(shutil.copytree(synth_root, base / "data"))  # pytest's own folders are the test runner's only
+        server = shared_mlflow
+        with onprem_cluster.LocalhostNode(base) as node:
             launcher_home = base / "launcher-home"
             launcher_home.mkdir()
             env = node.launcher_env(launcher_home)
