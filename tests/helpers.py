@@ -14,6 +14,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
@@ -27,6 +28,13 @@ BIN = Path(sys.executable).parent
 #: --smoke` and the driver-kill grid), whose checkpoints take a few GB of disk each (every trial's `last.pt` and
 #: `best.pt`, and Tune's copy of them). The smaller sweep tests run beside them.
 RAY_GROUP = "ray"
+
+
+def one_worker(module: str) -> pytest.MarkDecorator:
+    """The mark (a module's ``pytestmark``) that runs a module's tests on one xdist worker: a module-scoped fixture
+    that takes seconds to build (a server, a generated data set) is then built once, not once per worker."""
+    return pytest.mark.xdist_group(f"module-{module}")
+
 
 #: The files of an ablation report (`pico_dist.sweep.report.write_report`), as an uninterrupted sweep writes them.
 REPORT_FILES = (

@@ -14,7 +14,19 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import BIN, ROOT, error_line, run, run_failing, smoke_command, tree_digest, write_organisers_layout
+from helpers import (
+    BIN,
+    ROOT,
+    error_line,
+    one_worker,
+    run,
+    run_failing,
+    smoke_command,
+    tree_digest,
+    write_organisers_layout,
+)
+
+pytestmark = one_worker("config_errors")  # its module-scoped fixture is built once
 
 TRAIN = [sys.executable, str(ROOT / "train.py")]
 SMOKE = [*TRAIN, "--config", str(ROOT / "configs" / "smoke.yaml")]

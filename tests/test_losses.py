@@ -7,7 +7,7 @@ from typing import get_args
 
 import pytest
 import torch
-from helpers import rot_z
+from helpers import one_worker, rot_z
 from torch.utils.data import DataLoader
 
 from pico_dist.data.config import DataConfig
@@ -16,6 +16,8 @@ from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.losses import DECODER_TERMS, PRESETS, TERMS, LossConfig, LossPreset, terms
 from pico_dist.losses.total import REGISTRY, NonFiniteLossError, compute_losses, loss_term
 from pico_dist.models import PICO
+
+pytestmark = one_worker("losses")  # its module-scoped fixture is built once
 
 S = 64
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from helpers import one_worker
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -30,6 +31,8 @@ from pico_dist.synth.occluders import (
     main_piece_share,
     occlusion_profile,
 )
+
+pytestmark = one_worker("occluded_split")  # its module-scoped fixture is built once
 
 COUNTS = {"TRAIN": 2, "TEST": 2, "TEST_OCC": 4}
 ARRAYS = ("image_bgr", "mask", "pose", "depth")

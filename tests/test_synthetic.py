@@ -9,13 +9,15 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from helpers import iou, splat_mask
+from helpers import iou, one_worker, splat_mask
 
 from pico_dist.constants import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, OFFICIAL_DIAMETER_MM, official_K
 from pico_dist.synth.generator import SIZE, PoseRejected, frame_rng, generate_dataset, sample_pose
 from pico_dist.synth.instrument import build_instrument
 from pico_dist.synth.occluders import DEFAULT_OCCLUSION, OCCLUSION_PROFILES
 from pico_dist.synth.render import rasterize
+
+pytestmark = one_worker("synthetic")  # its module-scoped fixture is built once
 
 TOOLS = ("LND", "MBF")
 COUNTS = {"TRAIN": 6, "TEST": 2, "TEST_OCC": 4}

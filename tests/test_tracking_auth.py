@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import pytest
 import requests
-from helpers import error_line, smoke_command
+from helpers import error_line, one_worker, smoke_command
 from servers import mlflow_server
 
 from pico_dist.errors import TrackingAuthError, TrackingUriError
@@ -31,6 +31,8 @@ from pico_dist.tracking.auth import (
 )
 from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND
 from pico_dist.tracking.uri import check_tracking_uri
+
+pytestmark = one_worker("tracking_auth")  # its module-scoped fixture is built once
 
 ADMIN = ("pico-admin", "admin-" + secrets.token_hex(8))
 TRAINER = ("trainer", "trainer-" + secrets.token_hex(8))  # EDIT on the experiment
