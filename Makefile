@@ -85,6 +85,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/pose_priors.py
 	$(BIN)/python benchmarks/accuracy.py
 	$(BIN)/python benchmarks/sweep_overhead.py
+	$(BIN)/python benchmarks/process_start.py
 	$(BIN)/python benchmarks/detector_choice.py
 	$(BIN)/python benchmarks/latency.py
 	$(BIN)/python benchmarks/ort_spinning.py
