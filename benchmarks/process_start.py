@@ -30,12 +30,12 @@ IMPORTS = [
     ("train.py's loop with scipy.stats (which its validation no longer imports)", "pico_dist.train.loop, scipy.stats"),
 ]
 
-#: A fresh interpreter that prints the CPU seconds (user + system) it spent, the start-up itself included.
-PROBE = "import {modules}\nimport os\nt = os.times()\nprint(t.user + t.system)"
+#: What a fresh interpreter runs after its imports: print the CPU seconds (user + system) it spent, start-up included.
+PRINT_CPU_S = "import os\nt = os.times()\nprint(t.user + t.system)"
 
 
 def cpu_s(modules: str) -> float:
-    code = PROBE.format(modules=modules) if modules else PROBE.split("\n", 1)[1]
+    code = (f"import {modules}\n" if modules else "") + PRINT_CPU_S
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     return float(out.strip().splitlines()[-1])
 

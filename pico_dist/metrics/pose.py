@@ -323,7 +323,8 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 def average_ranks(x: np.ndarray) -> np.ndarray:
     """The 1-based ranks (N,) of the values x (N,), tied values sharing the mean of their ranks: scipy.stats'
     ``rankdata(x, "average")`` (tested equal), written here because validation computes a Spearman correlation every
-    epoch, and importing scipy.stats (with the scipy.optimize it pulls in) would slow every training process's start."""
+    epoch, and importing scipy.stats (with the scipy.optimize it pulls in) would slow every training process's start
+    (benchmarks/process_start.py measures it)."""
     x = np.asarray(x, dtype=np.float64).reshape(-1)
     order = np.argsort(x, kind="stable")
     ordered = x[order]
