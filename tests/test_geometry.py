@@ -209,3 +209,27 @@ def test_allocentric_target_is_the_same_for_the_same_view_along_another_ray() ->
     R1, _, _ = encode_pose(P1, K, box_around(P1), allocentric=True)
     assert math.degrees(geodesic_angle(R0, R1).item()) < 1e-6
     assert math.degrees(geodesic_angle(P0[:, :3], P1[:, :3]).item()) > 10.0
+
+
+# ---------------------------------------------------------------------------------------------------- nearest
+
+
+@given(seeds, st.integers(1, 400), st.integers(0, 300), st.sampled_from([1, 2, 8]), st.sampled_from([np.inf, 0.5]))
+def test_nearest_points_are_scipys_neighbours(seed: int, n: int, m: int, k: int, upper_mm: float) -> None:
+    """`pico_dist.geometry.nearest` against scipy's cKDTree: the same distances, and indices of points at those
+    distances (ties may pick another point), with scipy's convention for neighbours past ``upper_mm``."""
+    from scipy.spatial import cKDTree
+
+    from pico_dist.geometry.nearest import nearest, point_tree
+
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(n, 3)) * [6.0, 2.5, 2.5]
+    x = rng.normal(size=(m, 3)) * 8.0 + rng.uniform(-50, 50, 3)  # near the points and far from them
+    d, j = nearest(point_tree(pts), x, k=k, upper_mm=upper_mm)
+    d_ref, j_ref = cKDTree(pts).query(x, k=k, distance_upper_bound=upper_mm)
+    assert d.shape == j.shape == np.shape(d_ref) and j.dtype == np.intp
+    np.testing.assert_allclose(d, d_ref, rtol=1e-12)
+    found = np.isfinite(d)
+    assert np.array_equal(j[~found], np.full((~found).sum(), n))
+    xs = np.broadcast_to(x[:, None, :] if k > 1 else x, (*d.shape, 3))
+    np.testing.assert_allclose(np.linalg.norm(pts[j[found]] - xs[found], axis=-1), d[found], rtol=1e-12)

@@ -392,7 +392,8 @@ def test_adds_model_tree_is_cached_by_the_points_values():
     moved[0] += 1.0
     assert _model_tree(moved)[0] is not tree
     pts[0] += 1.0  # a cached tree holds its own copy: mutating the caller's array cannot corrupt it
-    assert np.array_equal(tree.data, original)
+    held = tree.data.reshape(-1, 3)  # pykdtree keeps its points flat
+    assert np.array_equal(held, ordered) and sorted(map(tuple, held)) == sorted(map(tuple, original))
 
 
 @settings(max_examples=20, deadline=None)

@@ -165,13 +165,12 @@ def test_self_similarity_finds_the_half_turn_of_a_box_and_not_of_a_knobbed_one()
 def test_the_two_step_screen_picks_the_candidates_of_the_whole_512_point_screen(shape: str) -> None:
     """`self_similarity`'s grid screen scores only the best 5 % of a 128-point pre-screen on 512 points: the
     distinct candidates it hands to the refinement are those of scoring the whole grid on 512 points."""
-    from scipy.spatial import cKDTree
-
+    from pico_dist.geometry.nearest import point_tree
     from pico_dist.geometry.symmetry import SCREEN_CAP, _distinct_minima, _grid_screen
 
     pts = (box_surface if shape == "box" else knobbed_box)(6000)
     c = pts.mean(axis=0)
-    tree = cKDTree(pts - c)
+    tree = point_tree(pts - c)
     R = rotation_grid(30.0, n_axes=80, angle_step_deg=6.0)
     cap = SCREEN_CAP * float(np.linalg.norm(np.ptp(pts, axis=0)))
     whole = nn_residual_mm(pts, R, n_query=512, tree=tree, cap_mm=cap)

@@ -64,8 +64,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
+
+from pico_dist.geometry.nearest import KDTree, nearest, point_tree
 
 #: Neighbours whose mean distance is a point's local spacing.
 SPACING_K = 6
@@ -132,16 +133,6 @@ def _query_points(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
-def _knn(
-    tree: cKDTree, x: np.ndarray, k: int, workers: int | None = -1, upper_mm: float = np.inf
-) -> tuple[np.ndarray, np.ndarray]:
-    """``tree.query`` of the points x (M,3): (distances, indices), (M,) for k=1 else (M,k); as arrays, which scipy's
-    return type does not say (it covers a single point's scalars too). ``workers=None``: scipy's default, 1.
-    ``upper_mm``: scipy's ``distance_upper_bound`` (a neighbour farther than it is not searched for: distance inf)."""
-    d, j = tree.query(x, k=k, workers=workers, distance_upper_bound=upper_mm)
-    return np.asarray(d), np.asarray(j)
-
-
 def _check_points(points: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4 or not np.isfinite(points).all():
@@ -169,7 +160,7 @@ def nn_residual_mm(
     points: np.ndarray,
     rotations: np.ndarray,
     n_query: int = 2048,
-    tree: cKDTree | None = None,
+    tree: KDTree | None = None,
     cap_mm: float | None = None,
 ) -> np.ndarray:
     """Mean one-sided nearest-neighbour residual (mm) of points (N,3) mm rotated about their centroid by
@@ -183,10 +174,10 @@ def nn_residual_mm(
     points = _check_points(points)
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     c = points.mean(axis=0)
-    tree = tree or cKDTree(points - c)
+    tree = tree if tree is not None else point_tree(points - c)
     q = _query_points(points, n_query) - c
     moved = np.einsum("kab,nb->kna", rotations, q).reshape(-1, 3)
-    dist, _ = _knn(tree, moved, k=1, upper_mm=np.inf if cap_mm is None else cap_mm)
+    dist, _ = nearest(tree, moved, k=1, upper_mm=np.inf if cap_mm is None else cap_mm)
     if cap_mm is not None:
         dist = np.minimum(dist, cap_mm)
     return dist.reshape(len(rotations), len(q)).mean(axis=1)
@@ -197,7 +188,7 @@ def sampling_floor_mm(points: np.ndarray, n_query: int = 2048) -> float:
     same surface have, i.e. what an exact symmetry gives at best under `nn_residual_mm`."""
     points = _check_points(points)
     q = _query_points(points, n_query)
-    dist, _ = _knn(cKDTree(points), q, k=2)
+    dist, _ = nearest(point_tree(points), q, k=2)
     return float(dist[:, 1].mean())
 
 
@@ -226,7 +217,7 @@ def _distinct_minima(R_grid: np.ndarray, res: np.ndarray, k: int, min_sep_deg: f
 
 
 def _refine_mean(
-    points: np.ndarray, tree: cKDTree, R0: np.ndarray, min_angle_deg: float, n_query: int
+    points: np.ndarray, tree: KDTree, R0: np.ndarray, min_angle_deg: float, n_query: int
 ) -> tuple[float, np.ndarray]:
     """Local minimum (mean residual mm, R) near R0 among rotations of at least ``min_angle_deg`` (Nelder-Mead on
     the rotation vector; the angle is clamped to [min_angle_deg, 180°])."""
@@ -257,7 +248,7 @@ PRESCREEN_KEEP = 0.05
 PRESCREEN_MIN = 256
 
 
-def _grid_screen(points: np.ndarray, tree: cKDTree, R_grid: np.ndarray, cap_mm: float) -> np.ndarray:
+def _grid_screen(points: np.ndarray, tree: KDTree, R_grid: np.ndarray, cap_mm: float) -> np.ndarray:
     """Scores (K,) mm that rank the grid R_grid (K,3,3): the capped mean residual on 512 points for the
     `PRESCREEN_KEEP` best of a `PRESCREEN_POINTS`-point screen; the rest after them (their pre-screen value plus
     ``cap_mm``, which no capped mean exceeds), in the pre-screen's order."""
@@ -287,7 +278,7 @@ def self_similarity(
     """
     points = _check_points(points)
     c = points.mean(axis=0)
-    tree = cKDTree(points - c)
+    tree = point_tree(points - c)
     R_grid = rotation_grid(min_angle_deg, n_axes, angle_step_deg)
     cap_mm = SCREEN_CAP * float(np.linalg.norm(np.ptp(points, axis=0)))
     res = _grid_screen(points, tree, R_grid, cap_mm)
@@ -319,7 +310,7 @@ class _Sampled:
     during the search (the final residuals use all points), and the median spacing ``typical`` mm."""
 
     X: np.ndarray
-    tree: cKDTree
+    tree: KDTree
     spacing: np.ndarray
     c: np.ndarray
     axes: np.ndarray
@@ -331,11 +322,11 @@ class _Sampled:
     typical: float
 
 
-def _intrinsic_dim(tree: cKDTree, X: np.ndarray) -> int:
+def _intrinsic_dim(tree: KDTree, X: np.ndarray) -> int:
     """1, 2 or 3: the median over a subset of the number of principal variances of a point's 12 nearest neighbours
     above 5 % of the largest (2 on a surface, 3 in a volume; grid-like vertices give it as well as random
     samples, unlike neighbour-distance ratios)."""
-    _, j = _knn(tree, _query_points(X, 2048, seed=3), k=12)
+    _, j = nearest(tree, _query_points(X, 2048, seed=3), k=12)
     nb = X[j] - X[j].mean(axis=1, keepdims=True)
     var = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
     return int(np.clip(np.median((var > 0.05 * var[:, 2:]).sum(axis=1)), 1, 3))
@@ -348,8 +339,8 @@ def _prepare(points: np.ndarray) -> _Sampled:
     X = points[np.sort(first)]
     if len(X) < 2 * SPACING_K:
         raise ValueError(f"model points: {len(X)} distinct points, need at least {2 * SPACING_K}")
-    tree = cKDTree(X)
-    d, j = _knn(tree, X, k=max(SPACING_K, LANDING_K) + 1)
+    tree = point_tree(X)
+    d, j = nearest(tree, X, k=max(SPACING_K, LANDING_K) + 1)
     spacing = d[:, 1 : SPACING_K + 1].mean(axis=1)
     floor = float(np.quantile(d[:, 1] / spacing[j[:, 1 : LANDING_K + 1]].max(axis=1), QUANTILE))
     w = spacing ** _intrinsic_dim(tree, X)
@@ -377,7 +368,7 @@ def _landing(S: _Sampled, Y: np.ndarray) -> np.ndarray:
     """(M,) distance of each point of Y (M,3) mm to the set over the spacing where it lands: the largest spacing
     among its LANDING_K nearest points (so that a point landing in a gap of a sparse part next to a dense one is
     measured against the sparse part's spacing)."""
-    d, j = _knn(S.tree, Y, k=LANDING_K)
+    d, j = nearest(S.tree, Y, k=LANDING_K)
     return d[:, 0] / S.spacing[j].max(axis=1)
 
 
@@ -428,7 +419,7 @@ def _pairs(S: _Sampled, R: np.ndarray, t: np.ndarray, idx: np.ndarray) -> tuple[
     forward and backward, the farthest 10 % (in spacings) of each direction dropped."""
     P = S.X[idx]
     fwd, inv = _moved(S, R, t, idx)
-    d, j = _knn(S.tree, np.vstack([fwd, inv]), k=1, workers=None)
+    d, j = nearest(S.tree, np.vstack([fwd, inv]), k=1)
     r = (d / S.spacing[j]).reshape(2, -1)
     j = j.reshape(2, -1)
     keep = r <= np.quantile(r, 0.9, axis=1, keepdims=True)
@@ -468,7 +459,7 @@ def _polish(S: _Sampled, R: np.ndarray, iters: int = 20) -> np.ndarray:
     P = S.X[S.fit]
     t = _fit_translation(S, R, iters=2)
     for _ in range(iters):
-        d, j = _knn(S.tree, np.vstack(_moved(S, R, t, S.fit)), k=LANDING_K, workers=None)
+        d, j = nearest(S.tree, np.vstack(_moved(S, R, t, S.fit)), k=LANDING_K)
         w = np.exp(-0.5 * (d / S.spacing[j[:, :1]]) ** 2)
         target = np.einsum("mk,mka->ma", w / w.sum(axis=1, keepdims=True), S.X[j])
         fwd, inv = target[: len(P)], target[len(P) :]
@@ -539,7 +530,7 @@ def _subset_ratios(S: _Sampled, Rs: np.ndarray, idx: np.ndarray, exact: bool) ->
     moved = moved.reshape(-1, 3) + S.c
     if exact:
         return _landing(S, moved).reshape(len(Rs), 2, -1)
-    d, j = _knn(S.tree, moved, k=1)
+    d, j = nearest(S.tree, moved, k=1)
     return (d / S.spacing[j]).reshape(len(Rs), 2, -1)
 
 

@@ -34,6 +34,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pico_dist.geometry.nearest import KDTree, nearest, point_tree
 from pico_dist.geometry.so3 import orthonormality_error, rotation_flags
 
 __all__ = [
@@ -184,8 +185,8 @@ def adds_distance_mm(
         tree, model = _model_tree(pts)
         for i in np.flatnonzero(rigid):
             X_gt = model @ Rg[i].T + tg[i]  # ground truth in the camera frame (model points in the tree's order)
-            _, nearest = tree.query((X_gt - tp[i]) @ Rp[i], k=1, workers=-1)  # row-vector form of R_pᵀ(X − t_p)
-            out[i] = np.linalg.norm(tree.data[nearest] @ Rp[i].T + tp[i] - X_gt, axis=-1).mean()
+            _, j = nearest(tree, (X_gt - tp[i]) @ Rp[i])  # row-vector form of R_pᵀ(X − t_p)
+            out[i] = np.linalg.norm(model[j] @ Rp[i].T + tp[i] - X_gt, axis=-1).mean()
     for i in np.flatnonzero(~rigid):
         out[i] = _adds_one_frame_reference(Rp[i], tp[i], Rg[i], tg[i], pts)
     return out.reshape(batch)
@@ -193,23 +194,24 @@ def adds_distance_mm(
 
 #: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (float32 outputs: ~1e-7).
 _RIGID_ATOL = 1e-6
-_TREE_CACHE: OrderedDict[tuple[tuple[int, ...], bytes], tuple[cKDTree, np.ndarray]] = OrderedDict()
+_TREE_CACHE: OrderedDict[tuple[tuple[int, ...], bytes], tuple[KDTree, np.ndarray]] = OrderedDict()
 _TREE_CACHE_SIZE = 4
 
 
-def _model_tree(pts: np.ndarray) -> tuple[cKDTree, np.ndarray]:
-    """(KD-tree of pts (M,3), pts in the tree's leaf order) for the model-frame ADD-S, cached by the points' bytes.
+def _model_tree(pts: np.ndarray) -> tuple[KDTree, np.ndarray]:
+    """(KD-tree of pts (M,3), pts in the order the tree indexes), for the model-frame ADD-S, cached by the points'
+    bytes.
 
-    The query points are taken in the tree's order, so that consecutive queries visit the same leaves (cache
-    friendly). ``balanced_tree=False`` (sliding midpoint) builds a tree that answers far queries faster than
-    the median split does.
+    The points are put in the leaf order of a scipy KD-tree first, and the ground-truth points are queried in
+    that order: consecutive queries then visit the same leaves (cache friendly; `benchmarks/nearest_points.py`
+    measures the order against the file's).
     """
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     key = (pts.shape, hashlib.blake2b(pts.tobytes(), digest_size=16).digest())
     hit = _TREE_CACHE.get(key)
     if hit is None:
-        tree = cKDTree(pts.copy(), leafsize=32, balanced_tree=False)
-        hit = (tree, np.ascontiguousarray(tree.data[tree.indices]))
+        ordered = np.ascontiguousarray(pts[cKDTree(pts, leafsize=32, balanced_tree=False).indices])
+        hit = (point_tree(ordered), ordered)
         _TREE_CACHE[key] = hit
         while len(_TREE_CACHE) > _TREE_CACHE_SIZE:
             _TREE_CACHE.popitem(last=False)
