@@ -31,8 +31,9 @@ RAY_GROUP = "ray"
 
 
 def one_worker(module: str) -> pytest.MarkDecorator:
-    """The mark (a module's ``pytestmark``) that runs a module's tests on one xdist worker: a module-scoped fixture
-    that takes seconds to build (a server, a generated data set) is then built once, not once per worker."""
+    """The mark that runs a module's tests on one xdist worker (``pytestmark = one_worker(__name__)``): a
+    module-scoped fixture that takes seconds to build (a server, a generated data set) is then built once, not once
+    per worker."""
     return pytest.mark.xdist_group(f"module-{module}")
 
 

@@ -26,7 +26,7 @@ from helpers import (
     write_organisers_layout,
 )
 
-pytestmark = one_worker("config_errors")  # its module-scoped fixture is built once
+pytestmark = one_worker(__name__)  # its module-scoped fixture is built once
 
 TRAIN = [sys.executable, str(ROOT / "train.py")]
 SMOKE = [*TRAIN, "--config", str(ROOT / "configs" / "smoke.yaml")]

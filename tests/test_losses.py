@@ -17,7 +17,7 @@ from pico_dist.losses import DECODER_TERMS, PRESETS, TERMS, LossConfig, LossPres
 from pico_dist.losses.total import REGISTRY, NonFiniteLossError, compute_losses, loss_term
 from pico_dist.models import PICO
 
-pytestmark = one_worker("losses")  # its module-scoped fixture is built once
+pytestmark = one_worker(__name__)  # its module-scoped fixture is built once
 
 S = 64
 

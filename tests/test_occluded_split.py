@@ -32,7 +32,7 @@ from pico_dist.synth.occluders import (
     occlusion_profile,
 )
 
-pytestmark = one_worker("occluded_split")  # its module-scoped fixture is built once
+pytestmark = one_worker(__name__)  # its module-scoped fixture is built once
 
 COUNTS = {"TRAIN": 2, "TEST": 2, "TEST_OCC": 4}
 ARRAYS = ("image_bgr", "mask", "pose", "depth")

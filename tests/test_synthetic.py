@@ -17,7 +17,7 @@ from pico_dist.synth.instrument import build_instrument
 from pico_dist.synth.occluders import DEFAULT_OCCLUSION, OCCLUSION_PROFILES
 from pico_dist.synth.render import rasterize
 
-pytestmark = one_worker("synthetic")  # its module-scoped fixture is built once
+pytestmark = one_worker(__name__)  # its module-scoped fixture is built once
 
 TOOLS = ("LND", "MBF")
 COUNTS = {"TRAIN": 6, "TEST": 2, "TEST_OCC": 4}

@@ -32,7 +32,7 @@ from pico_dist.tracking.auth import (
 from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND
 from pico_dist.tracking.uri import check_tracking_uri
 
-pytestmark = one_worker("tracking_auth")  # its module-scoped fixture is built once
+pytestmark = one_worker(__name__)  # its module-scoped fixture is built once
 
 ADMIN = ("pico-admin", "admin-" + secrets.token_hex(8))
 TRAINER = ("trainer", "trainer-" + secrets.token_hex(8))  # EDIT on the experiment
