@@ -169,7 +169,8 @@ def adds_distance_mm(
     same nearest neighbours are found in ONE KD-tree of the model points (model frame, cached per points array)
     queried with the ground-truth points mapped into the predicted model frame, ``x ↦ R_pᵀ(R_g x + t_g − t_p)``;
     the distances are then taken in the camera frame, as the organisers compute them. Frames whose R_pred is not
-    orthonormal (``max|RᵀR − I| >= 1e-6``, e.g. a raw network output) take the per-frame tree.
+    orthonormal (``max|RᵀR − I| >= 1e-6``: a raw network output, or a float32 SVD's a little past the bound) take
+    a tree of their own predicted points.
     """
     R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
     R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
@@ -188,11 +189,11 @@ def adds_distance_mm(
             _, j = nearest(tree, (X_gt - tp[i]) @ Rp[i])  # row-vector form of R_pᵀ(X − t_p)
             out[i] = np.linalg.norm(model[j] @ Rp[i].T + tp[i] - X_gt, axis=-1).mean()
     for i in np.flatnonzero(~rigid):
-        out[i] = _adds_one_frame_reference(Rp[i], tp[i], Rg[i], tg[i], pts)
+        out[i] = _adds_one_frame(Rp[i], tp[i], Rg[i], tg[i], pts)
     return out.reshape(batch)
 
 
-#: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (float32 outputs: ~1e-7).
+#: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (float32 outputs: ~1e-7 to 2e-6).
 _RIGID_ATOL = 1e-6
 _TREE_CACHE: OrderedDict[tuple[tuple[int, ...], bytes], tuple[KDTree, np.ndarray]] = OrderedDict()
 _TREE_CACHE_SIZE = 4
@@ -218,6 +219,15 @@ def _model_tree(pts: np.ndarray) -> tuple[KDTree, np.ndarray]:
     else:
         _TREE_CACHE.move_to_end(key)
     return hit
+
+
+def _adds_one_frame(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> float:
+    """ADD-S of one frame with a KD-tree of its predicted points, queried with the ground-truth points (the
+    organisers' way), for an R_pred that is not a rotation."""
+    dist, _ = nearest(point_tree(_transform(R_pred, t_pred, pts)), _transform(R_gt, t_gt, pts))
+    return float(np.mean(dist))
 
 
 def _adds_one_frame_reference(
