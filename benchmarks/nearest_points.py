@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from pico_dist.constants import official_K
-from pico_dist.geometry.nearest import nearest, point_tree
+from pico_dist.geometry.nearest import leaf_order, nearest, point_tree
 from pico_dist.metrics import adds_distance_mm
 from pico_dist.synth.generator import frame_rng
 from pico_dist.synth.instrument import build_instrument
@@ -89,20 +89,20 @@ def main() -> None:
     args = parser.parse_args()
 
     points = build_instrument(args.tool).joint_points
-    leaf_order = np.ascontiguousarray(points[cKDTree(points, leafsize=32, balanced_tree=False).indices])
+    ordered = leaf_order(points)
     R_g, t_g = ground_truth(args.tool, args.frames)
-    scipy_tree = cKDTree(leaf_order, leafsize=32, balanced_tree=False)  # what pico_dist.metrics used before
+    scipy_tree = cKDTree(ordered, leafsize=32, balanced_tree=False)  # what pico_dist.metrics used before
     trees = {
         "scipy cKDTree, 1 thread": (scipy_tree, 1),
         f"scipy cKDTree, all {os.cpu_count()} cores (workers=-1)": (scipy_tree, -1),
-        "pykdtree, 1 thread": (point_tree(leaf_order), None),
+        "pykdtree, 1 thread": (point_tree(ordered), None),
     }
     rows = []
     for name, rot_deg, trans_mm in PREDICTIONS:
         R_p, t_p = predictions(R_g, t_g, rot_deg, trans_mm)
         row: dict = {"predictions": name, "cpu_s": {}}
         found = {}
-        for order, model in (("leaf order", leaf_order), ("file order", points)):
+        for order, model in (("leaf order", ordered), ("file order", points)):
             xs = queries(model, R_p, t_p, R_g, t_g)
             for tree_name, (tree, workers) in trees.items():
                 if order == "file order" and workers == -1:

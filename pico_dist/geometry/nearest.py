@@ -9,13 +9,22 @@ from __future__ import annotations
 
 import numpy as np
 from pykdtree.kdtree import KDTree
+from scipy.spatial import cKDTree
 
-__all__ = ["KDTree", "nearest", "point_tree"]
+__all__ = ["KDTree", "leaf_order", "nearest", "point_tree"]
 
 
-def point_tree(points: np.ndarray, leafsize: int = 16) -> KDTree:
+def point_tree(points: np.ndarray) -> KDTree:
     """KD-tree of points (N,3), kept in float64 (the tree holds its own C-contiguous copy)."""
-    return KDTree(np.array(points, dtype=np.float64, order="C", copy=True), leafsize=leafsize)
+    return KDTree(np.array(points, dtype=np.float64, order="C", copy=True))
+
+
+def leaf_order(points: np.ndarray) -> np.ndarray:
+    """The points (N,3) in the leaf order of a KD-tree (a C-contiguous float64 copy): neighbours in space are
+    neighbours in the array, so that queries made in this order visit the same leaves one after another (scipy's
+    tree gives the order; pykdtree does not expose its own)."""
+    points = np.asarray(points, dtype=np.float64)
+    return np.ascontiguousarray(points[cKDTree(points, leafsize=32, balanced_tree=False).indices])
 
 
 def nearest(tree: KDTree, x: np.ndarray, k: int = 1, upper_mm: float = np.inf) -> tuple[np.ndarray, np.ndarray]:

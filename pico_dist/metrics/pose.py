@@ -34,7 +34,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pico_dist.geometry.nearest import KDTree, nearest, point_tree
+from pico_dist.geometry.nearest import KDTree, leaf_order, nearest, point_tree
 from pico_dist.geometry.so3 import orthonormality_error, rotation_flags
 
 __all__ = [
@@ -193,7 +193,7 @@ def adds_distance_mm(
     return out.reshape(batch)
 
 
-#: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (float32 outputs: ~1e-7 to 2e-6).
+#: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (a float32 SVD's output can be past it).
 _RIGID_ATOL = 1e-6
 _TREE_CACHE: OrderedDict[tuple[tuple[int, ...], bytes], tuple[KDTree, np.ndarray]] = OrderedDict()
 _TREE_CACHE_SIZE = 4
@@ -203,15 +203,14 @@ def _model_tree(pts: np.ndarray) -> tuple[KDTree, np.ndarray]:
     """(KD-tree of pts (M,3), pts in the order the tree indexes), for the model-frame ADD-S, cached by the points'
     bytes.
 
-    The points are put in the leaf order of a scipy KD-tree first, and the ground-truth points are queried in
-    that order: consecutive queries then visit the same leaves (cache friendly; `benchmarks/nearest_points.py`
-    measures the order against the file's).
+    The points are put in `leaf_order` first, and the ground-truth points are queried in that order (cache
+    friendly; `benchmarks/nearest_points.py` measures the order against the file's).
     """
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     key = (pts.shape, hashlib.blake2b(pts.tobytes(), digest_size=16).digest())
     hit = _TREE_CACHE.get(key)
     if hit is None:
-        ordered = np.ascontiguousarray(pts[cKDTree(pts, leafsize=32, balanced_tree=False).indices])
+        ordered = leaf_order(pts)
         hit = (point_tree(ordered), ordered)
         _TREE_CACHE[key] = hit
         while len(_TREE_CACHE) > _TREE_CACHE_SIZE:
