@@ -172,13 +172,7 @@ def adds_distance_mm(
     orthonormal (``max|RᵀR − I| >= 1e-6``: a raw network output, or a float32 SVD's a little past the bound) take
     a tree of their own predicted points.
     """
-    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
-    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
-    pts = _check_points(pts)
-    batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
-    Rp, tp = np.broadcast_to(R_pred, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_pred, (*batch, 3))
-    Rg, tg = np.broadcast_to(R_gt, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_gt, (*batch, 3))
-    tp, tg = tp.reshape(-1, 3), tg.reshape(-1, 3)
+    batch, Rp, tp, Rg, tg, pts = _adds_frames(R_pred, t_pred, R_gt, t_gt, pts)
     with np.errstate(invalid="ignore"):
         rigid = orthonormality_error(Rp) < _RIGID_ATOL
     out = np.empty(len(Rp), dtype=np.float64)
@@ -191,6 +185,20 @@ def adds_distance_mm(
     for i in np.flatnonzero(~rigid):
         out[i] = _adds_one_frame(Rp[i], tp[i], Rg[i], tg[i], pts)
     return out.reshape(batch)
+
+
+def _adds_frames(
+    R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
+) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """ADD-S's inputs checked, the poses broadcast to one batch and flattened: (batch shape, R_pred (F,3,3),
+    t_pred (F,3) mm, R_gt (F,3,3), t_gt (F,3) mm, pts (M,3) mm)."""
+    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
+    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
+    pts = _check_points(pts)
+    batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
+    Rp, tp = np.broadcast_to(R_pred, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_pred, (*batch, 3))
+    Rg, tg = np.broadcast_to(R_gt, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_gt, (*batch, 3))
+    return batch, Rp, tp.reshape(-1, 3), Rg, tg.reshape(-1, 3), pts
 
 
 #: R_pred counts as rigid for the model-frame ADD-S below this ``max|RᵀR − I|`` (a float32 SVD's output can be past it).
@@ -241,13 +249,7 @@ def _adds_distance_mm_reference(
     R_pred: np.ndarray, t_pred: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray
 ) -> np.ndarray:
     """`adds_distance_mm` with one KD-tree per frame (the organisers' way): the reference its tests compare with."""
-    R_pred, t_pred = _check_rt(R_pred, t_pred, "pred")
-    R_gt, t_gt = _check_rt(R_gt, t_gt, "gt")
-    pts = _check_points(pts)
-    batch = np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2])
-    Rp, tp = np.broadcast_to(R_pred, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_pred, (*batch, 3))
-    Rg, tg = np.broadcast_to(R_gt, (*batch, 3, 3)).reshape(-1, 3, 3), np.broadcast_to(t_gt, (*batch, 3))
-    tp, tg = tp.reshape(-1, 3), tg.reshape(-1, 3)
+    batch, Rp, tp, Rg, tg, pts = _adds_frames(R_pred, t_pred, R_gt, t_gt, pts)
     out = [_adds_one_frame_reference(Rp[i], tp[i], Rg[i], tg[i], pts) for i in range(len(Rp))]
     return np.asarray(out, dtype=np.float64).reshape(batch)
 
