@@ -3,7 +3,9 @@
 The run logs params, tags, one dataset input (``LND/TRAIN`` with a fixed digest: the same for every process, so that
 concurrent processes race to insert it), ``--steps`` steps of ``--metrics`` metrics (one ``log_batch`` per step, as
 `pico_dist.tracking.client.Tracker.log_metrics` sends them) and an artifact, then ends. A failed call is counted, never
-retried here: what reaches this caller is what would reach the training loop. Prints one JSON line: the run id, the
+retried here: what reaches this caller is what would reach the training loop. The dataset input goes through the
+run's outbox (`pico_dist.tracking.outbox.Outbox`), as a training run sends it: the outbox sends a duplicate-key answer
+again, and the call fails when the outbox refused or kept the record. Prints one JSON line: the run id, the
 seconds of every call, the failed calls and their errors. Used by ``tests/test_tracking_stress.py`` and
 ``benchmarks/tracking_stores.py`` (N of them at once).
 
@@ -30,10 +32,10 @@ TAGS = 4
 def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> dict[str, Any]:
     """One run's load against ``uri``: ``{"index", "run_id", "calls_s": [...], "failed": [errors], "wall_s"}``."""
     from mlflow import MlflowClient
-    from mlflow.entities import Dataset as DatasetEntity
-    from mlflow.entities import DatasetInput, InputTag, Metric, Param, RunTag
+    from mlflow.entities import Metric, Param, RunTag
 
-    from pico_dist.tracking.datasets import retry_on_duplicate_key
+    from pico_dist.tracking.datasets import dataset_input
+    from pico_dist.tracking.outbox import Outbox
     from pico_dist.tracking.ui import ensure_experiment
 
     client = MlflowClient(uri)
@@ -55,9 +57,7 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
     run_id = run.info.run_id
     call(lambda: client.log_batch(run_id, params=[Param(f"p{j}", str(j * index)) for j in range(PARAMS)]))
     call(lambda: client.log_batch(run_id, tags=[RunTag(f"t{j}", f"v{index}") for j in range(TAGS)]))
-    dataset = DatasetEntity(DATASET["name"], DATASET["digest"], "local", json.dumps({"uri": "/data/LND/TRAIN"}))
-    inputs = [DatasetInput(dataset, [InputTag("mlflow.data.context", DATASET["context"])])]
-    call(lambda: retry_on_duplicate_key(lambda: client.log_inputs(run_id, datasets=inputs)))
+    call(lambda: _log_dataset_input(uri, run_id, dataset_input, Outbox))
     for step in range(steps):
         now = int(time.time() * 1000)
         batch = [Metric(f"m{j:02d}", float(step * metrics + j), now, step) for j in range(metrics)]
@@ -74,6 +74,17 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
         "failed": failed,
         "wall_s": time.perf_counter() - wall,
     }
+
+
+def _log_dataset_input(uri: str, run_id: str, dataset_input, outbox_class) -> None:
+    """The `DATASET` input of ``run_id`` sent through a run's outbox; raises when the outbox did not deliver it."""
+    fields, tags = dataset_input(DATASET["name"], DATASET["digest"], "/data/LND/TRAIN", DATASET["context"])
+    with tempfile.TemporaryDirectory() as spool:
+        box = outbox_class(uri, run_id, spool).start()
+        box.log_dataset(fields, tags)
+        spooled = box.close()
+    if box.dropped or spooled is not None:
+        raise RuntimeError(f"the outbox did not deliver the dataset input (refused: {box.dropped}, kept: {spooled})")
 
 
 def run_at_once(uri: str, processes: int, steps: int, metrics: int, experiment: str = "tracking-load") -> dict:

@@ -16,8 +16,9 @@ from pico_dist.data.digest import split_digest
 from pico_dist.data.surgripe import SurgRIPESplit
 from pico_dist.reports.pose_grid import AXIS_COLOURS, draw_pose_axes, pose_grid, project_axes
 from pico_dist.sweep.trial import TrialSpec, trial_overrides
-from pico_dist.tracking.datasets import retry_on_duplicate_key
+from pico_dist.tracking.datasets import dataset_input
 from pico_dist.tracking.facts import system_metrics_choice
+from pico_dist.tracking.outbox import Outbox, is_duplicate_key, is_permanent
 from pico_dist.tracking.run_names import sweep_run_name
 from pico_dist.tracking.ui import EXPERIMENT_KIND_TAG, ML_EXPERIMENT_KIND, browse_lines, run_url, runs_table_url
 from pico_dist.train.config import load_config
@@ -252,55 +253,51 @@ def test_a_sweeps_parent_run_is_named_tagged_and_linked(tmp_path, server) -> Non
     assert local[1] == f"MLflow sweep: {run_url('http://127.0.0.1:5000', exp.experiment_id, parent)}"
 
 
-def test_a_duplicate_key_answer_is_retried_and_other_errors_are_not() -> None:
+def test_a_duplicate_key_answer_is_sent_again_and_a_refusal_is_not() -> None:
+    """The stores' three wordings of a duplicate key (sqlite, PostgreSQL, MySQL), answered as a 400, are worth
+    sending again; another 400 or 404 is a refusal."""
     from mlflow.exceptions import MlflowException
+    from mlflow.protos.databricks_pb2 import INVALID_PARAMETER_VALUE, RESOURCE_DOES_NOT_EXIST
 
-    answers = [MlflowException("UNIQUE constraint failed: datasets.name"), MlflowException("Duplicate entry 'x'")]
-
-    def racing() -> str:
-        if answers:
-            raise answers.pop(0)
-        return "linked"
-
-    assert retry_on_duplicate_key(racing, wait_s=0.0) == "linked" and not answers
-    calls = []
-
-    def broken() -> None:
-        calls.append(1)
-        raise MlflowException("RESOURCE_DOES_NOT_EXIST: run abc")
-
-    with pytest.raises(MlflowException, match="RESOURCE_DOES_NOT_EXIST"):
-        retry_on_duplicate_key(broken, wait_s=0.0)
-    assert len(calls) == 1
+    for text in (
+        "UNIQUE constraint failed: datasets.name, datasets.digest",
+        'duplicate key value violates unique constraint "dataset_pk"',
+        "Duplicate entry 'LND/TRAIN-0123' for key 'PRIMARY'",
+    ):
+        answer = MlflowException(text, INVALID_PARAMETER_VALUE)
+        assert answer.get_http_status_code() == 400
+        assert is_duplicate_key(answer) and not is_permanent(answer), text
+    for refusal in (
+        MlflowException("RESOURCE_DOES_NOT_EXIST: run abc", RESOURCE_DOES_NOT_EXIST),
+        MlflowException("Changing param values is not allowed", INVALID_PARAMETER_VALUE),
+    ):
+        assert not is_duplicate_key(refusal) and is_permanent(refusal), refusal
 
 
-def test_trials_logging_one_split_at_the_same_moment_all_get_it(server, mlflow_experiment) -> None:
-    """Eight runs log the same dataset (name, digest) at once through a real server, as a sweep's trials do at
-    start-up: each run ends with the input, none with a duplicate-key error."""
+def test_trials_logging_one_split_at_the_same_moment_all_get_it(server, mlflow_experiment, tmp_path) -> None:
+    """Eight runs log the same dataset (name, digest) at once through their outboxes and a real server, as a sweep's
+    trials do at start-up: each run ends with the input, none refused or kept back."""
     import threading
 
     from mlflow import MlflowClient
-    from mlflow.entities import Dataset, DatasetInput, InputTag
 
     client = MlflowClient(server)
     exp = client.create_experiment(mlflow_experiment)
     runs = [client.create_run(exp).info.run_id for _ in range(8)]
-    dataset = Dataset(name="LND/TRAIN", digest="0123456789", source_type="local", source='{"uri": "/data"}')
-    barrier, errors = threading.Barrier(len(runs)), []
+    fields, tags = dataset_input("LND/TRAIN", "0123456789", tmp_path / "data", "training")
+    boxes = [Outbox(server, run_id, tmp_path / f"outbox-{i}").start() for i, run_id in enumerate(runs)]
+    barrier = threading.Barrier(len(boxes))
 
-    def log(run_id: str) -> None:
+    def log(box: Outbox) -> None:
         barrier.wait()
-        inputs = [DatasetInput(dataset, [InputTag("mlflow.data.context", "training")])]
-        try:
-            retry_on_duplicate_key(lambda: client.log_inputs(run_id, datasets=inputs))
-        except Exception as e:  # noqa: BLE001 - collected and asserted on below
-            errors.append(e)
+        box.log_dataset(fields, tags)
 
-    threads = [threading.Thread(target=log, args=(r,)) for r in runs]
+    threads = [threading.Thread(target=log, args=(box,)) for box in boxes]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert errors == []
+    assert [box.close(timeout_s=60) for box in boxes] == [None] * len(boxes)  # nothing kept back
+    assert [(box.sent, box.dropped) for box in boxes] == [(1, 0)] * len(boxes)
     for run_id in runs:
         assert [d.dataset.name for d in client.get_run(run_id).inputs.dataset_inputs] == ["LND/TRAIN"]

@@ -97,8 +97,8 @@ class Tracker:
         """A dataset input of the run (the UI's Dataset column): ``name`` (``LND/TRAIN``), ``digest`` (e.g.
         `pico_dist.data.digest.split_digest`), ``source`` (a local path), ``context`` (``training`` /
         ``evaluation``) and extra input tags (`pico_dist.tracking.datasets.dataset_input`). A duplicate-key answer
-        (two trials inserting the same split at once: `pico_dist.tracking.datasets.retry_on_duplicate_key`) is sent
-        again by the outbox."""
+        (two trials inserting the same split at once: `pico_dist.tracking.outbox.is_duplicate_key`) is sent again
+        by the outbox."""
         if self._outbox is not None:
             self._outbox.log_dataset(*dataset_input(name, digest, source, context, tags))
 

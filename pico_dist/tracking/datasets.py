@@ -1,11 +1,11 @@
 """A run's dataset inputs (the MLflow UI's Dataset column): the record a data split becomes (`dataset_input`), and
-the duplicate-key answer a store gives when two runs insert the same dataset at once (`retry_on_duplicate_key`)."""
+how a store words the duplicate key it answers when two runs insert the same dataset at once (`DUPLICATE_KEY_MARKERS`,
+which the outbox sends again: `pico_dist.tracking.outbox.is_duplicate_key`)."""
 
 from __future__ import annotations
 
-import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -35,22 +35,3 @@ def dataset_input(
     entity = meta._to_mlflow_entity()  # what mlflow.log_input sends
     input_tags = {**{k: str(v) for k, v in (tags or {}).items()}, MLFLOW_DATASET_CONTEXT: context}
     return {f: getattr(entity, f) for f in DATASET_FIELDS}, input_tags
-
-
-def retry_on_duplicate_key(call: Callable[[], Any], attempts: int = 5, wait_s: float = 0.2) -> Any:
-    """``call()``, called again when the tracking server answers that a row it was inserting exists.
-
-    MLflow's store looks a dataset up, then inserts it when absent; two sweep trials logging the same split
-    (``LND/TRAIN``, same digest) at the same moment both miss it, and the later insert fails with a duplicate key
-    (seen in a smoke sweep: the trial died at start-up). Called again, the store finds the committed row and only
-    links it to the run. Other errors, and the last attempt's, propagate."""
-    from mlflow.exceptions import MlflowException
-
-    for attempt in range(attempts):
-        try:
-            return call()
-        except MlflowException as e:
-            if attempt == attempts - 1 or not any(m in str(e) for m in DUPLICATE_KEY_MARKERS):
-                raise
-            time.sleep(wait_s * (attempt + 1))
-    raise AssertionError("unreachable")

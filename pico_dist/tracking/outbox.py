@@ -58,6 +58,9 @@ PROGRESS_SUFFIX = ".sent"
 #: At most this many metrics (MLflow's limit per log-batch request) and records in one merged send.
 MAX_METRICS_PER_SEND = 1000
 MAX_RECORDS_PER_SEND = 100
+#: How many times a record is sent while the store answers with a duplicate key (`is_duplicate_key`) before it
+#: counts as refused.
+DUPLICATE_KEY_ATTEMPTS = 5
 
 Record = dict[str, Any]
 
@@ -160,18 +163,25 @@ def send(client, run_id: str, records: Sequence[Record], base: Path | None = Non
         raise ValueError(f"unknown outbox record {op!r}")
 
 
+def is_duplicate_key(error: BaseException) -> bool:
+    """Whether the store answered that a row it was inserting exists. MLflow's store looks a dataset up, then inserts
+    it when absent; two runs logging the same split (``LND/TRAIN``, same digest) at the same moment, as a sweep's
+    trials do at start-up, both miss it, and the later insert fails with a duplicate key. Sent again, the store finds
+    the committed row and only links it to the run."""
+    from mlflow.exceptions import MlflowException
+
+    return isinstance(error, MlflowException) and any(m in str(error) for m in DUPLICATE_KEY_MARKERS)
+
+
 def is_permanent(error: BaseException) -> bool:
     """Whether sending again cannot help: the server refused the record itself (HTTP 400 or 404 and the like: a param
     logged again with another value, a deleted run) or an artifact file is gone. A connection error, a timeout, a 5xx,
-    401/403 (credentials) and 408/429 are worth another try; so is a duplicate-key answer (two processes inserting the
-    same dataset at once: `pico_dist.tracking.datasets.retry_on_duplicate_key`)."""
+    401/403 (credentials) and 408/429 are worth another try; so is a duplicate-key answer (`is_duplicate_key`)."""
     from mlflow.exceptions import MlflowException
 
     if isinstance(error, FileNotFoundError):
         return True
-    if not isinstance(error, MlflowException):
-        return False
-    if any(m in str(error) for m in DUPLICATE_KEY_MARKERS):
+    if not isinstance(error, MlflowException) or is_duplicate_key(error):
         return False
     code = error.get_http_status_code()
     return 400 <= code < 500 and code not in (401, 403, 408, 429)
@@ -313,7 +323,7 @@ class Outbox:
     def _deliver(self, records: list[Record]) -> str:
         """Send ``records`` until it works ("sent"), the server refuses them ("dropped", with a warning) or `close`
         gives up ("stopped")."""
-        delay = self.retry_initial_s
+        delay, duplicates = self.retry_initial_s, 0
         while not self._halt.is_set():
             if self._down_since is not None and self._is_server and not self._answers():
                 self._halt.wait(delay)
@@ -322,7 +332,10 @@ class Outbox:
             try:
                 send(self._client, self.run_id, records)
             except Exception as e:  # noqa: BLE001 - any failure: keep the records (or drop what the server refuses)
-                if is_permanent(e):
+                if is_duplicate_key(e) and (duplicates := duplicates + 1) < DUPLICATE_KEY_ATTEMPTS:
+                    self._halt.wait(self.retry_initial_s * duplicates)  # another run's insert: the store answers
+                    continue
+                if is_permanent(e) or is_duplicate_key(e):
                     if len(records) > 1:  # find the one refused; send the others
                         outcomes = [self._deliver([r]) for r in records]
                         return "stopped" if "stopped" in outcomes else "sent"
