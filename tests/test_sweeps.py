@@ -167,7 +167,7 @@ def test_smoke_loss_weight_search_writes_a_config_train_py_takes(
 def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path, mlflow_uri, mlflow_experiment) -> None:
     """Trials of 2 Ray Train workers (gloo on the CPU) that Tune stops after their first epoch: the next trial
     still starts, so the stopped trial's workers were released."""
-    from pico_dist.sweep.driver import SweepOptions, run_sweep
+    from pico_dist.sweep.driver import SweepOptions, run_sweep, tune_statuses
 
     opts = SweepOptions(
         name="stop",
@@ -186,6 +186,7 @@ def test_stopped_distributed_trials_free_their_workers(synth_root, tmp_path, mlf
     space = ablation_space(["rt", "rt+seg"], ["LND"], [0])
     result = run_sweep(opts, space, workers_per_trial=2)
     assert len(result.rows) == 2 and all(r.error is None for r in result.rows), result.rows
+    assert tune_statuses(result.results) == ["TERMINATED", "TERMINATED"]  # this Ray still exposes them (rows_of)
     for r in result.rows:
         assert r.metrics["training_iteration"] == 1 and r.metrics["perf/samples_per_s"] > 0
     histories = [json.loads((d / "history.json").read_text()) for d in trial_dirs(result.sweep_dir)]

@@ -263,8 +263,12 @@ def _no_tensorboard_logger() -> AbstractContextManager[None]:
     return env_var("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
 
 
-def _tune_statuses(results) -> list[str | None]:
-    """Tune's own status of each trial of a ResultGrid, in its order (None where this Ray does not expose it)."""
+def tune_statuses(results) -> list[str | None]:
+    """Tune's own status of each trial of a ResultGrid, in its order (None where this Ray does not expose it).
+
+    A ResultGrid has no public per-trial status, so this reads the trials of its private ``_experiment_analysis``;
+    tests/test_sweeps.py checks on a real sweep that this Ray still has them (without them an interrupted trial
+    would read STOPPED, not UNFINISHED)."""
     trials = getattr(getattr(results, "_experiment_analysis", None), "trials", None)
     if trials is None or len(trials) != len(results):
         return [None] * len(results)
@@ -276,7 +280,7 @@ def rows_of(results) -> list[TrialRow]:
     (ended early by the scheduler or the in-loop rule); UNFINISHED (pending, running or paused when the sweep was
     stopped: ``--resume`` continues it)."""
     rows = []
-    for r, tune_status in zip(results, _tune_statuses(results), strict=True):
+    for r, tune_status in zip(results, tune_statuses(results), strict=True):
         metrics = dict(r.metrics or {})
         params = {k: v for k, v in (r.config or {}).items()}
         error = None if r.error is None else f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
