@@ -8,6 +8,7 @@ one interval can be missed, so the kinds add up to a little less than ``busy_cpu
 is as noisy as the machine: run it with nothing else going on.
 
     python benchmarks/suite_time.py [--slowest 10] [--out benchmarks/results/suite_time.json] [pytest args ...]
+    python benchmarks/suite_time.py --out benchmarks/results/suite_time_fast.json -- -m "not slow"  # make test-fast
 """
 
 from __future__ import annotations
@@ -126,6 +127,14 @@ def slowest_tests(output: str, n: int) -> list[dict[str, str | float]]:
     return [{"s": float(s), "phase": phase, "test": test} for s, phase, test in rows[:n]]
 
 
+def _what(pytest_args: list[str]) -> str:
+    """What the run measured: the whole suite as `make test` runs it, or the selection ``pytest_args`` make."""
+    suite = "the whole pytest suite on every core (pytest-xdist -n auto, as make test runs it)"
+    if pytest_args == ["-m", "not slow"]:
+        return "the pytest suite without the tests marked slow, on every core (as make test-fast runs it)"
+    return f"{suite}, with {' '.join(pytest_args)}" if pytest_args else suite
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--slowest", type=int, default=10, help="how many of the slowest tests to keep")
@@ -145,7 +154,7 @@ def main() -> None:
     summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
     write_result(
         {
-            "what": "the whole pytest suite on every core (pytest-xdist -n auto, as make test runs it)",
+            "what": _what(args.pytest_args),
             "command": " ".join(["pytest", *cmd[1:]]),
             "returncode": proc.returncode,
             "summary": summary,
