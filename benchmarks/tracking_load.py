@@ -34,8 +34,6 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
     from mlflow import MlflowClient
     from mlflow.entities import Metric, Param, RunTag
 
-    from pico_dist.tracking.datasets import dataset_input
-    from pico_dist.tracking.outbox import Outbox
     from pico_dist.tracking.ui import ensure_experiment
 
     client = MlflowClient(uri)
@@ -57,7 +55,7 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
     run_id = run.info.run_id
     call(lambda: client.log_batch(run_id, params=[Param(f"p{j}", str(j * index)) for j in range(PARAMS)]))
     call(lambda: client.log_batch(run_id, tags=[RunTag(f"t{j}", f"v{index}") for j in range(TAGS)]))
-    call(lambda: _log_dataset_input(uri, run_id, dataset_input, Outbox))
+    call(lambda: _log_dataset_input(uri, run_id))
     for step in range(steps):
         now = int(time.time() * 1000)
         batch = [Metric(f"m{j:02d}", float(step * metrics + j), now, step) for j in range(metrics)]
@@ -76,11 +74,14 @@ def log_run(uri: str, experiment: str, index: int, steps: int, metrics: int) -> 
     }
 
 
-def _log_dataset_input(uri: str, run_id: str, dataset_input, outbox_class) -> None:
+def _log_dataset_input(uri: str, run_id: str) -> None:
     """The `DATASET` input of ``run_id`` sent through a run's outbox; raises when the outbox did not deliver it."""
+    from pico_dist.tracking.datasets import dataset_input
+    from pico_dist.tracking.outbox import Outbox
+
     fields, tags = dataset_input(DATASET["name"], DATASET["digest"], "/data/LND/TRAIN", DATASET["context"])
     with tempfile.TemporaryDirectory() as spool:
-        box = outbox_class(uri, run_id, spool).start()
+        box = Outbox(uri, run_id, spool).start()
         box.log_dataset(fields, tags)
         spooled = box.close()
     if box.dropped or spooled is not None:

@@ -332,10 +332,12 @@ class Outbox:
             try:
                 send(self._client, self.run_id, records)
             except Exception as e:  # noqa: BLE001 - any failure: keep the records (or drop what the server refuses)
-                if is_duplicate_key(e) and (duplicates := duplicates + 1) < DUPLICATE_KEY_ATTEMPTS:
-                    self._halt.wait(self.retry_initial_s * duplicates)  # another run's insert: the store answers
+                duplicate = is_duplicate_key(e)
+                duplicates += duplicate
+                if duplicate and duplicates < DUPLICATE_KEY_ATTEMPTS:  # another run's insert: it answers again soon
+                    self._halt.wait(self.retry_initial_s * duplicates)
                     continue
-                if is_permanent(e) or is_duplicate_key(e):
+                if duplicate or is_permanent(e):  # a duplicate key still after the last attempt, or refused
                     if len(records) > 1:  # find the one refused; send the others
                         outcomes = [self._deliver([r]) for r in records]
                         return "stopped" if "stopped" in outcomes else "sent"
