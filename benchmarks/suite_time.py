@@ -5,7 +5,9 @@ A sampler reads ``/proc`` every ``--interval`` seconds during the run: each proc
 not its children's) under the kind its command line names (the pytest workers, training and CLI subprocesses, Ray's
 trial actors, Ray's other processes, MLflow servers, PostgreSQL, sweep drivers). A process that lives shorter than
 one interval can be missed, so the kinds add up to a little less than ``busy_cpu_s`` (from ``/proc/stat``). The run
-is as noisy as the machine: run it with nothing else going on.
+is as noisy as the machine: run it with nothing else going on. ``least_wall_s`` is ``busy_cpu_s`` over the cores:
+the wall time that much CPU work takes even with every core busy all the time, which no scheduling of the tests
+goes below.
 
     python benchmarks/suite_time.py [--slowest 10] [--out benchmarks/results/suite_time.json] [pytest args ...]
     python benchmarks/suite_time.py --out benchmarks/results/suite_time_fast.json -- -m "not slow"  # make test-fast
@@ -150,6 +152,7 @@ def main() -> None:
     busy0, t0 = busy_cpu_s(), time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
+    cores = os.cpu_count() or 1
     sampler.stop()
     summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
     write_result(
@@ -161,7 +164,8 @@ def main() -> None:
             "wall_s": round(wall, 1),
             "goal_wall_s": 600,
             "busy_cpu_s": round(busy, 1),
-            "busy_fraction": round(busy / (wall * (os.cpu_count() or 1)), 3),
+            "busy_fraction": round(busy / (wall * cores), 3),
+            "least_wall_s": round(busy / cores, 1),
             "cpu_s_by_kind": sampler.by_kind(),
             "slowest": slowest_tests(proc.stdout, args.slowest),
         },
