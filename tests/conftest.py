@@ -37,6 +37,14 @@ settings.register_profile("pico", max_examples=60, deadline=None, derandomize=os
 settings.load_profile("pico")
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The end-to-end tests (marked ``slow``) first, each group otherwise in its collected order. pytest-xdist hands
+    the tests out in this order (its groups of many tests before single ones), so the minutes-long tests start early
+    and the short ones fill in at the end: a long test handed out last would keep one worker busy while the other
+    has nothing left to do. The same order on every worker (xdist checks it)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 def built_once(tmp_path_factory, name: str, build: Callable[[Path], T]) -> T:
     """``build(folder)`` once for the whole run, whichever pytest-xdist worker asks first: the others wait for it
     (a file lock) and get the same result back (pickled beside the folder). A fixture of files that no test

@@ -87,6 +87,7 @@ def test_two_real_ranks_on_cpu(synth_root, tmp_path) -> None:
     assert s["epochs_run"] == 2 and (out / "checkpoints" / "best.pt").is_file()
 
 
+@pytest.mark.slow
 def test_two_ranks_of_4_equal_one_rank_of_8(synth_root, tmp_path) -> None:
     split = SurgRIPESplit(synth_root, "LND", "TRAIN")
     ds = PICODataset(split, indices=list(range(8)), config=DataConfig(image_size=64), cache_dir=tmp_path / "c")
