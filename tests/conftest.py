@@ -37,7 +37,7 @@ settings.register_profile("pico", max_examples=60, deadline=None, derandomize=os
 settings.load_profile("pico")
 
 
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The end-to-end tests (marked ``slow``) first, each group otherwise in its collected order. pytest-xdist hands
     the tests out in this order (its groups of many tests before single ones), so the minutes-long tests start early
     and the short ones fill in at the end: a long test handed out last would keep one worker busy while the other
