@@ -11,21 +11,30 @@ goes below.
 
     python benchmarks/suite_time.py [--slowest 10] [--out benchmarks/results/suite_time.json] [pytest args ...]
     python benchmarks/suite_time.py --out benchmarks/results/suite_time_fast.json -- -m "not slow"  # make test-fast
+    python benchmarks/suite_time.py --per-test --out benchmarks/results/suite_time_slow.json -- -m slow
+
+``--per-test`` runs the tests one at a time (``-n 0``) and adds each test's wall time and the machine's busy CPU
+seconds while it ran (`_per_test_busy.py`), most first, and their sum over the cores: the least wall time of those
+tests even on every core at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections import defaultdict
 from pathlib import Path
 
 from _results import write_result
+
+PLUGIN = "_per_test_busy"  # benchmarks/_per_test_busy.py, a pytest plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
@@ -129,12 +138,29 @@ def slowest_tests(output: str, n: int) -> list[dict[str, str | float]]:
     return [{"s": float(s), "phase": phase, "test": test} for s, phase, test in rows[:n]]
 
 
-def _what(pytest_args: list[str]) -> str:
+def _what(pytest_args: list[str], per_test: bool) -> str:
     """What the run measured: the whole suite as `make test` runs it, or the selection ``pytest_args`` make."""
+    if per_test:
+        selected = f"the tests {' '.join(pytest_args)} selects" if pytest_args else "the whole pytest suite"
+        return f"{selected}, one at a time (-n 0), with each test's wall time and the machine's busy CPU meanwhile"
     suite = "the whole pytest suite on every core (pytest-xdist -n auto, as make test runs it)"
     if pytest_args == ["-m", "not slow"]:
         return "the pytest suite without the tests marked slow, on every core (as make test-fast runs it)"
     return f"{suite}, with {' '.join(pytest_args)}" if pytest_args else suite
+
+
+def per_test_figures(lines: list[str], cores: int) -> dict:
+    """The per-test rows `_per_test_busy.py` wrote (JSON lines), most busy CPU first, rounded, with their sum and
+    that sum over ``cores``."""
+    rows = sorted((json.loads(line) for line in lines if line.strip()), key=lambda r: -r["busy_cpu_s"])
+    total = sum(r["busy_cpu_s"] for r in rows)
+    return {
+        "per_test_busy_cpu_s": round(total, 1),
+        "per_test_least_wall_s": round(total / cores, 1),
+        "per_test": [
+            {"test": r["test"], "wall_s": round(r["wall_s"], 1), "busy_cpu_s": round(r["busy_cpu_s"], 1)} for r in rows
+        ],
+    }
 
 
 def main() -> None:
@@ -142,22 +168,35 @@ def main() -> None:
     parser.add_argument("--slowest", type=int, default=10, help="how many of the slowest tests to keep")
     parser.add_argument("--interval", type=float, default=0.5, help="seconds between samples of /proc")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "suite_time.json"))
+    parser.add_argument(
+        "--per-test", action="store_true", help="one test at a time (-n 0), with each test's busy CPU seconds"
+    )
     parser.add_argument("pytest_args", nargs="*", help="passed to pytest after the project's own options")
     args = parser.parse_args()
 
     cmd = [str(Path(sys.executable).parent / "pytest"), f"--durations={args.slowest}", *args.pytest_args]
+    env = dict(os.environ)
+    rows_file = Path(tempfile.mkstemp(prefix="per-test-busy-", suffix=".jsonl")[1])
+    if args.per_test:
+        cmd += ["-n", "0", "-p", PLUGIN]
+        here = str(Path(__file__).resolve().parent)
+        env.update(
+            PICO_PER_TEST_BUSY=str(rows_file), PYTHONPATH=os.pathsep.join(filter(None, [here, env.get("PYTHONPATH")]))
+        )
     sampler = Sampler(args.interval)
     sampler.sample(first=True)
     sampler.start()
     busy0, t0 = busy_cpu_s(), time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
     wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
     cores = os.cpu_count() or 1
     sampler.stop()
     summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
+    per_test = per_test_figures(rows_file.read_text().splitlines(), cores) if args.per_test else {}
+    rows_file.unlink()
     write_result(
         {
-            "what": _what(args.pytest_args),
+            "what": _what(args.pytest_args, args.per_test),
             "command": " ".join(["pytest", *cmd[1:]]),
             "returncode": proc.returncode,
             "summary": summary,
@@ -168,6 +207,7 @@ def main() -> None:
             "least_wall_s": round(busy / cores, 1),
             "cpu_s_by_kind": sampler.by_kind(),
             "slowest": slowest_tests(proc.stdout, args.slowest),
+            **per_test,
         },
         args.out,
     )
