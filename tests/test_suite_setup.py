@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 
 import pytest
+from helpers import ROOT
+
+BENCHMARKS = ROOT / "benchmarks"
 
 
 def test_torch_computes_on_this_workers_share_of_the_cores() -> None:
@@ -25,3 +31,33 @@ def test_the_end_to_end_tests_are_handed_out_first(request) -> None:
     its collected order): pytest-xdist hands them out in that order, and the long ones then start early."""
     slow = [item.get_closest_marker("slow") is not None for item in request.session.items]
     assert slow == sorted(slow, reverse=True)
+
+
+def test_per_test_busy_cpu_counts_a_tests_own_cpu_and_not_less(tmp_path, monkeypatch) -> None:
+    """`suite_time.py --per-test` (its pytest plugin, benchmarks/_per_test_busy.py): a test that computes for 0.5 s
+    is charged at least the CPU it spent, a test that sleeps 0.5 s at least that wall time, one row each; the rows
+    come back most busy first with their sum over the cores."""
+    (tmp_path / "test_load.py").write_text(
+        "import time\n"
+        "def test_computes():\n"
+        "    end = time.process_time() + 0.5\n"
+        "    while time.process_time() < end: pass\n"
+        "def test_sleeps():\n"
+        "    time.sleep(0.5)\n"
+    )
+    rows = tmp_path / "rows.jsonl"
+    env = {**os.environ, "PICO_PER_TEST_BUSY": str(rows), "PYTHONPATH": str(BENCHMARKS)}
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "_per_test_busy", "-p", "no:cacheprovider", "-c", "/dev/null"]
+    proc = subprocess.run([*cmd, str(tmp_path)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    got = {json.loads(line)["test"].split("::")[1]: json.loads(line) for line in rows.read_text().splitlines()}
+    assert set(got) == {"test_computes", "test_sleeps"}
+    assert got["test_computes"]["busy_cpu_s"] >= 0.45 and got["test_sleeps"]["wall_s"] >= 0.5
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    from suite_time import per_test_figures
+
+    figures = per_test_figures(rows.read_text().splitlines(), cores=2)
+    busy = [r["busy_cpu_s"] for r in figures["per_test"]]
+    assert busy == sorted(busy, reverse=True) and figures["per_test_least_wall_s"] == pytest.approx(
+        figures["per_test_busy_cpu_s"] / 2, abs=0.06
+    )
