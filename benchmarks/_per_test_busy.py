@@ -8,17 +8,9 @@ from __future__ import annotations
 import json
 import os
 import time
-from pathlib import Path
 
 import pytest
-
-TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
-
-
-def busy_cpu_s() -> float:
-    """CPU seconds this machine spent busy since boot (all but idle and iowait), from /proc/stat."""
-    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
-    return (sum(values) - values[3] - values[4]) * TICK_S
+from suite_time import busy_cpu_s
 
 
 @pytest.hookimpl(hookwrapper=True)

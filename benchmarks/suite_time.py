@@ -176,8 +176,8 @@ def main() -> None:
 
     cmd = [str(Path(sys.executable).parent / "pytest"), f"--durations={args.slowest}", *args.pytest_args]
     env = dict(os.environ)
-    rows_file = Path(tempfile.mkstemp(prefix="per-test-busy-", suffix=".jsonl")[1])
-    if args.per_test:
+    rows_file = Path(tempfile.mkstemp(prefix="per-test-busy-", suffix=".jsonl")[1]) if args.per_test else None
+    if rows_file is not None:
         cmd += ["-n", "0", "-p", PLUGIN]
         here = str(Path(__file__).resolve().parent)
         env.update(
@@ -192,8 +192,10 @@ def main() -> None:
     cores = os.cpu_count() or 1
     sampler.stop()
     summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
-    per_test = per_test_figures(rows_file.read_text().splitlines(), cores) if args.per_test else {}
-    rows_file.unlink()
+    per_test = {}
+    if rows_file is not None:
+        per_test = per_test_figures(rows_file.read_text().splitlines(), cores)
+        rows_file.unlink()
     write_result(
         {
             "what": _what(args.pytest_args, args.per_test),
