@@ -35,6 +35,7 @@ from pathlib import Path
 from _results import write_result
 
 PLUGIN = "_per_test_busy"  # benchmarks/_per_test_busy.py, a pytest plugin
+ROWS_ENV = "PICO_PER_TEST_BUSY"  # the file the plugin appends its rows to
 
 ROOT = Path(__file__).resolve().parents[1]
 TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
@@ -180,9 +181,8 @@ def main() -> None:
     if rows_file is not None:
         cmd += ["-n", "0", "-p", PLUGIN]
         here = str(Path(__file__).resolve().parent)
-        env.update(
-            PICO_PER_TEST_BUSY=str(rows_file), PYTHONPATH=os.pathsep.join(filter(None, [here, env.get("PYTHONPATH")]))
-        )
+        env[ROWS_ENV] = str(rows_file)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [here, env.get("PYTHONPATH")]))
     sampler = Sampler(args.interval)
     sampler.sample(first=True)
     sampler.start()
