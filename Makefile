@@ -86,7 +86,6 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/accuracy.py
 	$(BIN)/python benchmarks/sweep_overhead.py
 	$(BIN)/python benchmarks/process_start.py
-	$(BIN)/python benchmarks/ray_worker_env.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/nearest_points.py
 	$(BIN)/python benchmarks/detector_choice.py
 	$(BIN)/python benchmarks/latency.py

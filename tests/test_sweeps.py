@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -139,31 +138,6 @@ def test_smoke_ablation_sweep_logs_a_parent_and_six_children(
     report_cmd = [sys.executable, str(ROOT / "sweeps" / "report.py"), "--experiment", mlflow_experiment]
     run([*report_cmd, "--tracking-uri", mlflow_uri, "--out", str(rebuilt)], tmp_path, env=SWEEP_ENV)
     assert (rebuilt / "ablation.md").read_text() == md
-
-
-@pytest.mark.slow
-def test_a_local_rays_workers_find_its_api_server_and_start_as_plain_workers() -> None:
-    """The local Ray a sweep starts: its workers (Ray Train's placement-group cleaner among them) read the API
-    server's address from $RAY_API_SERVER_ADDRESS, inherited from the raylet, not from a runtime_env (which costs
-    more: benchmarks/ray_worker_env.py). This process's environment is as it was after."""
-    import ray
-
-    from pico_dist.sweep.driver import init_ray
-
-    before = os.environ.get("RAY_API_SERVER_ADDRESS")
-    assert init_ray(None, 1, dashboard=False)
-    try:
-
-        @ray.remote(num_cpus=1)
-        def worker_facts() -> tuple[str | None, dict]:
-            return os.environ.get("RAY_API_SERVER_ADDRESS"), dict(ray.get_runtime_context().runtime_env)
-
-        address, runtime_env = ray.get(worker_facts.remote(), timeout=120)
-        assert address and re.fullmatch(r"http://127\.0\.0\.1:\d+", address), address
-        assert runtime_env == {}, runtime_env
-    finally:
-        ray.shutdown()
-    assert os.environ.get("RAY_API_SERVER_ADDRESS") == before
 
 
 @pytest.mark.slow

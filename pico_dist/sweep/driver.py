@@ -182,13 +182,17 @@ def init_ray(address: str | None, num_cpus: int | None, dashboard: bool = True) 
     if address is None:
         # Always a new Ray, never one that `ray start` left on this machine; its actors (Ray Train's placement-group
         # cleaner among them) find its API server by RAY_API_SERVER_ADDRESS, not by /tmp/ray/ray_current_cluster,
-        # which may name another (or a dead) cluster. Set in this process's environment while Ray starts: the raylet
-        # inherits it, and every worker it starts inherits the raylet's. A runtime_env costs more CPU and time for
-        # the same (benchmarks/ray_worker_env.py): Ray starts workers of that environment for the actors, and those
-        # it started in advance go unused.
+        # which may name another (or a dead) cluster.
         port = free_port()
-        with env_var("RAY_API_SERVER_ADDRESS", f"http://127.0.0.1:{port}"):
-            ray.init(address="local", num_cpus=num_cpus, include_dashboard=dashboard, dashboard_port=port, **kw)
+        env = {"RAY_API_SERVER_ADDRESS": f"http://127.0.0.1:{port}"}
+        ray.init(
+            address="local",
+            num_cpus=num_cpus,
+            include_dashboard=dashboard,
+            dashboard_port=port,
+            runtime_env={"env_vars": env},
+            **kw,
+        )
     else:
         ray.init(address=address, include_dashboard=True, **kw)
     return True
