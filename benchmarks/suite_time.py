@@ -164,6 +164,14 @@ def per_test_figures(lines: list[str], cores: int) -> dict:
     }
 
 
+def per_test_run(rows_file: Path, env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
+    """The pytest options and the environment (``env`` plus the plugin's) that run tests one at a time with
+    `_per_test_busy.py` appending its rows to ``rows_file``."""
+    here = str(Path(__file__).resolve().parent)
+    path = os.pathsep.join(filter(None, [here, env.get("PYTHONPATH")]))
+    return ["-n", "0", "-p", PLUGIN], {**env, ROWS_ENV: str(rows_file), "PYTHONPATH": path}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--slowest", type=int, default=10, help="how many of the slowest tests to keep")
@@ -176,13 +184,13 @@ def main() -> None:
     args = parser.parse_args()
 
     cmd = [str(Path(sys.executable).parent / "pytest"), f"--durations={args.slowest}", *args.pytest_args]
-    env = dict(os.environ)
-    rows_file = Path(tempfile.mkstemp(prefix="per-test-busy-", suffix=".jsonl")[1]) if args.per_test else None
-    if rows_file is not None:
-        cmd += ["-n", "0", "-p", PLUGIN]
-        here = str(Path(__file__).resolve().parent)
-        env[ROWS_ENV] = str(rows_file)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [here, env.get("PYTHONPATH")]))
+    env, rows_file = dict(os.environ), None
+    if args.per_test:
+        fd, name = tempfile.mkstemp(prefix="per-test-busy-", suffix=".jsonl")
+        os.close(fd)  # the plugin opens it to append each row
+        rows_file = Path(name)
+        options, env = per_test_run(rows_file, env)
+        cmd += options
     sampler = Sampler(args.interval)
     sampler.sample(first=True)
     sampler.start()

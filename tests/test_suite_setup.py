@@ -46,18 +46,18 @@ def test_per_test_busy_cpu_counts_a_tests_own_cpu_and_not_less(tmp_path, monkeyp
         "    time.sleep(0.5)\n"
     )
     monkeypatch.syspath_prepend(str(BENCHMARKS))
-    from suite_time import PLUGIN, ROWS_ENV, per_test_figures
+    from suite_time import per_test_figures, per_test_run
 
     rows = tmp_path / "rows.jsonl"
-    env = {**os.environ, ROWS_ENV: str(rows), "PYTHONPATH": str(BENCHMARKS)}
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", PLUGIN, "-p", "no:cacheprovider", "-c", "/dev/null"]
+    options, env = per_test_run(rows, dict(os.environ))
+    cmd = [sys.executable, "-m", "pytest", "-q", *options, "-p", "no:cacheprovider", "-c", "/dev/null"]
     proc = subprocess.run([*cmd, str(tmp_path)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    written = [json.loads(line) for line in rows.read_text().splitlines()]
-    got = {row["test"].split("::")[1]: row for row in written}
+    lines = rows.read_text().splitlines()
+    got = {row["test"].split("::")[1]: row for row in map(json.loads, lines)}
     assert set(got) == {"test_computes", "test_sleeps"}
     assert got["test_computes"]["busy_cpu_s"] >= 0.45 and got["test_sleeps"]["wall_s"] >= 0.5
-    figures = per_test_figures(rows.read_text().splitlines(), cores=2)
+    figures = per_test_figures(lines, cores=2)
     busy = [r["busy_cpu_s"] for r in figures["per_test"]]
     assert busy == sorted(busy, reverse=True) and figures["per_test_least_wall_s"] == pytest.approx(
         figures["per_test_busy_cpu_s"] / 2, abs=0.06
