@@ -194,16 +194,17 @@ def main() -> None:
     sampler = Sampler(args.interval)
     sampler.sample(first=True)
     sampler.start()
-    busy0, t0 = busy_cpu_s(), time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
-    wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
     cores = os.cpu_count() or 1
-    sampler.stop()
+    try:
+        busy0, t0 = busy_cpu_s(), time.perf_counter()
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+        wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
+        per_test = per_test_figures(rows_file.read_text().splitlines(), cores) if rows_file is not None else {}
+    finally:  # an interrupted run leaves no sampler thread and no rows file behind
+        sampler.stop()
+        if rows_file is not None:
+            rows_file.unlink(missing_ok=True)
     summary = next((line.strip("= ") for line in reversed(proc.stdout.splitlines()) if " in " in line), "")
-    per_test = {}
-    if rows_file is not None:
-        per_test = per_test_figures(rows_file.read_text().splitlines(), cores)
-        rows_file.unlink()
     write_result(
         {
             "what": _what(args.pytest_args, args.per_test),
